@@ -22,7 +22,7 @@ import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass
-from typing import Literal, Optional
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -45,11 +45,11 @@ class Args:
     """steps of uniformly random actions before the first update"""
     num_episodes: int = 25
     """demonstration episodes to record"""
-    output: Optional[str] = None
+    output: str | None = None
     """the demonstration file (default: experts/{env_id}.npz); the expert checkpoint goes beside it as .pt"""
-    from_checkpoint: Optional[str] = None
+    from_checkpoint: str | None = None
     """record demonstrations from this expert checkpoint (.pt) instead of training"""
-    resume: Optional[str] = None
+    resume: str | None = None
     """a run folder (runs/...) whose last training checkpoint to resume from"""
     overwrite: bool = False
     """allow replacing an existing demonstration file and its checkpoint"""
@@ -59,6 +59,8 @@ class Args:
     """reset seed of the first demonstration episode; episode i uses demo_seed + i"""
     exp_name: str = "expert"
     """the experiment name, part of the run folder"""
+    runs_dir: str = "runs"
+    """where run folders runs/{env}__{exp}_{algo}__{seed}__{time} are made"""
     cuda: bool = False
     """train on CUDA when it is available"""
     torch_threads: int = 1
@@ -261,7 +263,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
     online = list(actor.parameters()) + list(qf.parameters())
     targets = list(actor_target.parameters()) + list(qf_target.parameters())
 
-    start_step, best_return = 0, -math.inf
+    start_step, best_return = 0, -math.inf  # best mean return of the deterministic policy at an evaluation
     resume_path = os.path.join(run_dir, "resume.pt")
     best_path = os.path.join(run_dir, "expert.pt")
     if os.path.exists(resume_path):
@@ -278,7 +280,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
     action_noise = args.exploration_noise * actor.action_scale
     obs, _ = env.reset(seed=args.seed + start_step)
     recent_returns: list[float] = []
-    start_time = time.time()
+    window_time = time.time()
     for global_step in range(start_step, args.total_timesteps):
         if global_step < args.learning_starts:
             action = env.action_space.sample()
@@ -323,11 +325,15 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
 
         step = global_step + 1
         if step % args.log_freq == 0:
-            sps = (step - start_step) / (time.time() - start_time)
+            sps = args.log_freq / (time.time() - window_time)  # over the last log_freq steps
+            window_time = time.time()
             eta = (args.total_timesteps - step) / sps
             recent = f"{np.mean(recent_returns):9.1f}" if recent_returns else "      n/a"
-            print(f"step {step:>9d}/{args.total_timesteps}  SPS {sps:5.0f}  recent return {recent}  "
-                  f"best eval {best_return:9.1f}  time left {eta / 60:6.1f} min", flush=True)
+            print(
+                f"step {step:>9d}/{args.total_timesteps}  SPS {sps:5.0f}  recent return {recent}  "
+                f"best eval {best_return:9.1f}  time left {eta / 60:6.1f} min",
+                flush=True,
+            )
             writer.add_scalar("charts/SPS", sps, step)
         if step % args.eval_freq == 0 or step == args.total_timesteps:
             seeds = list(range(args.seed * 100_000 + step, args.seed * 100_000 + step + args.eval_episodes))
@@ -371,7 +377,7 @@ def record_demonstrations(actor: Actor, env_id: str, seeds: list[int]) -> dict[s
             while not done:
                 action = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
                 next_obs, reward, terminated, truncated, _ = env.step(action)
-                for key, value in zip(keys, (obs, action, next_obs, reward, terminated, truncated)):
+                for key, value in zip(keys, (obs, action, next_obs, reward, terminated, truncated), strict=True):
                     data[key].append(value)
                 obs, ret, length = next_obs, ret + float(reward), length + 1
                 done = terminated or truncated
@@ -421,10 +427,11 @@ if __name__ == "__main__":
     if args.from_checkpoint:
         checkpoint_path = args.from_checkpoint
     else:
-        run_dir = args.resume or f"runs/{args.env_id}__{args.exp_name}_{args.algo}__{args.seed}__{int(time.time())}"
+        run_name = f"{args.env_id}__{args.exp_name}_{args.algo}__{args.seed}__{int(time.time())}"
+        run_dir = args.resume or os.path.join(args.runs_dir, run_name)
         if args.resume and not os.path.exists(os.path.join(run_dir, "resume.pt")):
             sys.exit(f"error: {run_dir} holds no resume.pt; give the folder of a run of this script")
-        os.makedirs(run_dir, exist_ok=True)
+        os.makedirs(run_dir, exist_ok=bool(args.resume))  # a new run never writes into an existing folder
         random.seed(args.seed)
         np.random.seed(args.seed)
         torch.manual_seed(args.seed)

@@ -1,0 +1,38 @@
+"""Shared fixtures: a tiny expert and its demonstrations, made once per test session by collect_experts.py itself."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+TINY_ENV = "InvertedPendulum-v4"
+
+
+def run_script(script: str, *args: str, cwd: str | None = None, check: bool = True) -> subprocess.CompletedProcess:
+    """Run one of the project's scripts as a user would, on one torch thread, and return what it printed."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
+    proc = subprocess.run(
+        [sys.executable, os.path.join(ROOT, script), *args], cwd=cwd or ROOT, env=env, capture_output=True, text=True
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{script} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return proc
+
+
+@pytest.fixture(scope="session")
+def tiny_demos(tmp_path_factory) -> str:
+    """An InvertedPendulum expert trained for a few hundred steps, and 3 demonstration episodes of it."""
+    out = tmp_path_factory.mktemp("experts")
+    path = str(out / f"{TINY_ENV}.npz")
+    run_script(
+        "collect_experts.py",
+        *("--env-id", TINY_ENV, "--total-timesteps", "600", "--learning-starts", "300", "--num-episodes", "3"),
+        *("--eval-freq", "300", "--eval-episodes", "1", "--checkpoint-freq", "300", "--log-freq", "300"),
+        *("--hidden-sizes", "32", "32", "--output", path),
+        cwd=str(out),
+    )
+    return path

@@ -1,0 +1,171 @@
+"""The losses of vlbirl_td3.py against their closed forms, and where their gradients go."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from torch.distributions import Bernoulli, kl_divergence
+
+import vlbirl_td3 as v
+
+OBS, ACT = 5, 2
+
+
+def nets(seed: int = 0):
+    torch.manual_seed(seed)
+    return (
+        v.Classifier(OBS, ACT, (16, 16)),
+        v.RewardNet(OBS, ACT, (16, 16)),
+        v.Actor(OBS, ACT, (32, 32), -np.ones(ACT), np.ones(ACT)),
+        v.TwinQ(OBS, ACT, (32, 32)),
+    )
+
+
+def batch(n: int = 64, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.randn(n, OBS, generator=g), torch.rand(n, ACT, generator=g) * 2 - 1, torch.randn(n, OBS, generator=g)
+
+
+def test_reverse_kl_matches_torch_distributions():
+    g = torch.Generator().manual_seed(1)
+    q, p = torch.randn(1000, generator=g) * 3, torch.randn(1000, generator=g) * 3
+    expected = kl_divergence(Bernoulli(logits=q), Bernoulli(logits=p))
+    torch.testing.assert_close(v.bernoulli_reverse_kl(q, p), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_reverse_kl_is_reverse_not_forward():
+    q, p = torch.tensor([2.0]), torch.tensor([-1.0])
+    forward = kl_divergence(Bernoulli(logits=p), Bernoulli(logits=q))
+    reverse = kl_divergence(Bernoulli(logits=q), Bernoulli(logits=p))
+    assert not torch.allclose(reverse, forward)
+    torch.testing.assert_close(v.bernoulli_reverse_kl(q, p), reverse)
+
+
+@pytest.mark.parametrize("q", [-100.0, -30.0, 0.0, 30.0, 100.0])
+@pytest.mark.parametrize("p", [-100.0, -30.0, 0.0, 30.0, 100.0])
+def test_reverse_kl_is_finite_and_nonnegative_at_the_edges(q, p):
+    q_logit = torch.tensor([q], requires_grad=True)
+    kl = v.bernoulli_reverse_kl(q_logit, torch.tensor([p]))
+    kl.sum().backward()
+    assert torch.isfinite(kl).all() and kl.item() >= -1e-6
+    assert torch.isfinite(q_logit.grad).all()
+    # closed form with q, p as probabilities, in float64, where it is representable
+    qq, pp = 1 / (1 + math.exp(-q)), 1 / (1 + math.exp(-p))
+    if 1e-12 < pp < 1 - 1e-12 and 1e-12 < qq < 1 - 1e-12:
+        exact = qq * math.log(qq / pp) + (1 - qq) * math.log((1 - qq) / (1 - pp))
+        assert kl.item() == pytest.approx(exact, rel=1e-4, abs=1e-5)
+
+
+def test_reverse_kl_is_zero_when_equal():
+    x = torch.linspace(-20, 20, 41)
+    torch.testing.assert_close(v.bernoulli_reverse_kl(x, x), torch.zeros_like(x), atol=1e-6, rtol=0)
+
+
+def test_classifier_loss_labels_expert_one_learner_zero():
+    big = torch.full((8,), 20.0)
+    assert v.classifier_loss(big, -big).item() < 1e-6  # expert says 1, learner says 0: right
+    assert v.classifier_loss(-big, big).item() > 10.0  # swapped: wrong
+    e, l = torch.tensor([0.3, -1.2]), torch.tensor([0.7])
+    manual = -(torch.log(torch.sigmoid(e)).sum() + torch.log(1 - torch.sigmoid(l)).sum()) / 3
+    torch.testing.assert_close(v.classifier_loss(e, l), manual)
+
+
+def test_optimality_logits_closed_form():
+    r, val, v_next = torch.tensor([1.0, 1.0]), torch.tensor([2.0, 2.0]), torch.tensor([3.0, 3.0])
+    term = torch.tensor([0.0, 1.0])
+    adv = v.optimality_logits(r, val, v_next, term, 0.9, "advantage")
+    torch.testing.assert_close(adv, torch.tensor([1.0 + 0.9 * 3.0 - 2.0, 1.0 - 2.0]))
+    torch.testing.assert_close(v.optimality_logits(r, val, v_next, term, 0.9, "reward"), r)
+
+
+def test_reward_loss_sends_gradients_to_the_reward_net_only():
+    classifier, reward_net, actor, qf = nets()
+    obs, act, next_obs = batch()
+    term = torch.zeros(len(obs))
+    # everything built with gradients on, as a careless implementation would
+    p_logits = classifier(obs, act)
+    val, v_next = qf(obs, actor(obs)).min(0).values, qf(next_obs, actor(next_obs)).min(0).values
+    loss, _ = v.reward_loss(reward_net, obs, act, p_logits, val, v_next, term, 0.99, 0.1, "advantage")
+    loss.backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in reward_net.parameters())
+    for module in (classifier, actor, qf):
+        assert all(p.grad is None for p in module.parameters())
+
+
+def test_reward_loss_value_matches_its_parts():
+    classifier, reward_net, actor, qf = nets()
+    obs, act, next_obs = batch()
+    term = torch.zeros(len(obs))
+    with torch.no_grad():
+        p_logits = classifier(obs, act)
+        val, v_next = torch.randn(len(obs)), torch.randn(len(obs))
+    torch.manual_seed(5)
+    loss, info = v.reward_loss(reward_net, obs, act, p_logits, val, v_next, term, 0.99, 0.5, "advantage")
+    torch.manual_seed(5)
+    r, _, sigma = reward_net.sample(obs, act)
+    kl = kl_divergence(Bernoulli(logits=r + 0.99 * v_next - val), Bernoulli(logits=p_logits)).mean()
+    torch.testing.assert_close(loss, kl + 0.5 * sigma.pow(2).mean(), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(info["reverse_kl"], kl, rtol=1e-5, atol=1e-6)
+
+
+def train_sigma(var_coef: float) -> float:
+    classifier, reward_net, _, _ = nets()
+    opt = torch.optim.SGD(reward_net.parameters(), lr=0.05)  # plain SGD: step size follows the gradient
+    obs, act, _ = batch(256)
+    zeros = torch.zeros(len(obs))
+    with torch.no_grad():
+        p_logits = classifier(obs, act)
+    for _ in range(30):
+        loss, _ = v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, var_coef, "reward")
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        return reward_net(obs, act)[1].exp().mean().item()
+
+
+def test_variance_penalty_shrinks_sigma():
+    with torch.no_grad():
+        sigma0 = nets()[1](*batch(256)[:2])[1].exp().mean().item()
+    penalised, free = train_sigma(10.0), train_sigma(0.0)
+    assert penalised < 0.5 * sigma0  # the penalty drives sigma down...
+    assert penalised < 0.8 * free  # ...faster than the KL alone (whose sampling noise also prefers a small sigma)
+
+
+def test_policy_reward_mean_is_mu_and_sample_is_spread_around_it():
+    _, reward_net, _, _ = nets()
+    obs, act, _ = batch(1)
+    obs, act = obs.expand(20000, -1), act.expand(20000, -1)
+    mu, log_sigma = reward_net(obs, act)
+    torch.testing.assert_close(v.learned_reward(reward_net, obs, act, "mean"), mu.detach())
+    s = v.learned_reward(reward_net, obs, act, "sample")
+    assert abs(s.mean().item() - mu[0].item()) < 0.05 and abs(s.std().item() - log_sigma[0].exp().item()) < 0.05
+
+
+def test_td3_target_uses_the_learned_reward_and_stops_at_termination():
+    _, reward_net, actor, qf = nets()
+    obs, act, next_obs = batch(16)
+    with torch.no_grad():  # Q' = 0 everywhere, mu = 3.0 everywhere
+        for p in qf.parameters():
+            p.zero_()
+        reward_net.head.weight.zero_()
+        reward_net.head.bias.copy_(torch.tensor([3.0, -5.0]))
+    args = SimpleNamespace(policy_reward="mean", policy_noise=0.2, noise_clip=0.5, gamma=0.99)
+    target = v.td3_target(reward_net, actor, qf, obs, act, next_obs, torch.zeros(16), args)
+    torch.testing.assert_close(target, torch.full((16,), 3.0))
+    with torch.no_grad():
+        qf.layers[-1].bias.fill_(10.0)  # now Q' = 10: bootstrapping adds 0.99 * 10 unless the step terminated
+    term = torch.tensor([0.0, 1.0]).repeat(8)
+    target = v.td3_target(reward_net, actor, qf, obs, act, next_obs, term, args)
+    torch.testing.assert_close(target, 3.0 + 9.9 * (1 - term))
+
+
+def test_twin_q_is_two_independent_critics():
+    qf = v.TwinQ(OBS, ACT, (8,))
+    obs, act, _ = batch(4)
+    q = qf(obs, act)
+    assert q.shape == (2, 4) and not torch.allclose(q[0], q[1])
+    q[0].sum().backward()
+    assert qf.layers[0].weight.grad[1].abs().sum() == 0 and qf.layers[0].weight.grad[0].abs().sum() > 0

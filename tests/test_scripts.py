@@ -1,0 +1,189 @@
+"""collect_experts.py and vlbirl_td3.py end to end, as a user runs them, on budgets of seconds."""
+
+import glob
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import TINY_ENV, run_script
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import vlbirl_td3
+
+TINY_IRL = (
+    *("--env-id", TINY_ENV, "--total-timesteps", "600", "--learning-starts", "200", "--rollout-steps", "200"),
+    *("--gradient-steps", "20", "--irl-updates", "3", "--eval-freq", "200", "--eval-episodes", "2"),
+    *("--final-eval-episodes", "5", "--hidden-sizes", "32", "32"),
+)
+
+
+def irl_run(tmp_path, demos: str, *extra: str) -> tuple[str, dict]:
+    runs = tmp_path / "runs"
+    run_script("vlbirl_td3.py", *TINY_IRL, "--expert-data", demos, "--runs-dir", str(runs), *extra)
+    (run_dir,) = glob.glob(str(runs / "*"))
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        return run_dir, json.load(f)
+
+
+def scalars(run_dir: str) -> dict[str, list[float]]:
+    acc = EventAccumulator(run_dir)
+    acc.Reload()
+    return {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+# ----- collect_experts.py and the demonstration format -----
+
+
+def test_demo_file_has_the_documented_arrays(tiny_demos):
+    with np.load(tiny_demos, allow_pickle=False) as f:
+        data = {k: f[k] for k in f.files}
+    n, episodes = len(data["obs"]), len(data["episode_returns"])
+    assert episodes == 3
+    for key in ("obs", "next_obs"):
+        assert data[key].shape == (n, 4) and data[key].dtype == np.float32
+    assert data["actions"].shape == (n, 1)
+    for key in ("rewards", "terminations", "truncations"):
+        assert data[key].shape == (n,)
+    assert data["episode_lengths"].sum() == n and data["episode_seeds"].shape == (episodes,)
+    # each episode ends exactly once, with a termination or a truncation
+    ends = np.flatnonzero(data["terminations"] | data["truncations"])
+    np.testing.assert_array_equal(ends + 1, np.cumsum(data["episode_lengths"]))
+    meta = json.loads(str(data["meta"]))
+    assert meta["env_id"] == TINY_ENV and meta["algo"] == "td3" and "gymnasium" in meta["versions"]
+
+
+def test_expert_checkpoint_loads_with_weights_only(tiny_demos):
+    ckpt = torch.load(tiny_demos.replace(".npz", ".pt"), weights_only=True)
+    assert ckpt["env_id"] == TINY_ENV and ckpt["obs_dim"] == 4 and ckpt["act_dim"] == 1
+
+
+def test_stored_episode_replays_from_its_seed_and_actions(tiny_demos):
+    with np.load(tiny_demos, allow_pickle=False) as f:
+        data = {k: f[k] for k in f.files}
+    env = gym.make(TINY_ENV)
+    start = 0
+    for seed, length, ret in zip(data["episode_seeds"], data["episode_lengths"], data["episode_returns"], strict=True):
+        obs, _ = env.reset(seed=int(seed))
+        total = 0.0
+        for t in range(start, start + length):
+            np.testing.assert_array_equal(obs.astype(np.float32), data["obs"][t])
+            obs, reward, terminated, truncated, _ = env.step(data["actions"][t])
+            np.testing.assert_array_equal(obs.astype(np.float32), data["next_obs"][t])
+            assert (terminated, truncated) == (data["terminations"][t], data["truncations"][t])
+            total += float(reward)
+        assert total == pytest.approx(ret)
+        start += length
+
+
+def test_recollect_from_checkpoint_reproduces_the_demos(tiny_demos, tmp_path):
+    out = str(tmp_path / "again.npz")
+    ckpt = tiny_demos.replace(".npz", ".pt")
+    run_script("collect_experts.py", "--env-id", TINY_ENV, "--from-checkpoint", ckpt, "--num-episodes", "3", "--output", out)
+    with np.load(tiny_demos, allow_pickle=False) as a, np.load(out, allow_pickle=False) as b:
+        for key in ("obs", "actions", "rewards", "episode_returns", "episode_seeds"):
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_collect_refuses_to_overwrite(tiny_demos):
+    before = os.path.getmtime(tiny_demos)
+    ckpt = tiny_demos.replace(".npz", ".pt")
+    proc = run_script(
+        "collect_experts.py", "--env-id", TINY_ENV, "--from-checkpoint", ckpt, "--output", tiny_demos, check=False
+    )
+    assert proc.returncode != 0 and "--overwrite" in proc.stderr and "Traceback" not in proc.stderr
+    assert os.path.getmtime(tiny_demos) == before
+
+
+def test_collect_resumes_from_its_last_checkpoint(tmp_path):
+    common = ("--env-id", TINY_ENV, "--learning-starts", "100", "--checkpoint-freq", "200", "--eval-freq", "200")
+    common += ("--eval-episodes", "1", "--log-freq", "100", "--hidden-sizes", "16", "--num-episodes", "1")
+    run_script("collect_experts.py", *common, "--total-timesteps", "200", "--output", str(tmp_path / "a.npz"), cwd=str(tmp_path))
+    (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
+    proc = run_script(
+        "collect_experts.py", *common, "--total-timesteps", "400", "--resume", run_dir, "--output", str(tmp_path / "b.npz")
+    )
+    assert "resumed" in proc.stdout and "at step 200" in proc.stdout
+    assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 400
+
+
+# ----- vlbirl_td3.py -----
+
+
+def test_vlbirl_td3_end_to_end(tiny_demos, tmp_path):
+    run_dir, summary = irl_run(tmp_path, tiny_demos)
+    for key in ("env_id", "seed", "total_timesteps", "eval_return_mean", "eval_return_std", "best_eval_return",
+                "expert_return_mean", "normalized_score", "ile", "sps", "args"):
+        assert key in summary, key
+    assert summary["final_eval_episodes"] == 5 and summary["ile_episodes"] == 3
+    expert, rand = summary["expert_return_mean"], summary["random_return_mean"]
+    assert summary["normalized_score"] == pytest.approx((summary["eval_return_mean"] - rand) / (expert - rand))
+    logged = scalars(run_dir)
+    for tag in ("irl/classifier_loss", "irl/expert_accuracy", "irl/learner_accuracy", "irl/reverse_kl", "irl/reward_mean",
+                "irl/reward_var", "irl/q_mean", "irl/p_mean", "losses/qf_loss", "losses/actor_loss",
+                "eval/return_mean", "eval/ile", "charts/episodic_return"):
+        assert tag in logged, tag
+    # updates once per iteration from learning_starts on (steps 200, 400, 600), each followed by an evaluation
+    assert len(logged["irl/reverse_kl"]) == 3 and len(logged["eval/return_mean"]) == 3
+    assert all(np.isfinite(logged["irl/reverse_kl"]))
+    best = torch.load(os.path.join(run_dir, "best.pt"), weights_only=True)
+    assert {"actor", "qf", "classifier", "reward_net"} <= set(best)
+
+
+def test_vlbirl_td3_other_readings_run(tiny_demos, tmp_path):
+    _, summary = irl_run(tmp_path, tiny_demos, "--optimality", "reward", "--policy-reward", "sample", "--save-model")
+    assert summary["args"]["optimality"] == "reward" and summary["args"]["policy_reward"] == "sample"
+
+
+def test_same_seed_same_results(tiny_demos, tmp_path):
+    run_a, a = irl_run(tmp_path / "a", tiny_demos)
+    run_b, b = irl_run(tmp_path / "b", tiny_demos)
+    for key in ("eval_return_mean", "best_eval_return", "ile", "random_return_mean"):
+        assert a[key] == b[key]
+    sa, sb = scalars(run_a), scalars(run_b)
+    for tag in ("irl/reverse_kl", "irl/classifier_loss", "losses/qf_loss"):
+        assert sa[tag] == sb[tag]
+
+
+# ----- bad input: one line on stderr, a non-zero exit, no traceback -----
+
+
+def bad(*args: str) -> str:
+    proc = run_script("vlbirl_td3.py", *args, check=False)
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+def test_missing_demos_name_the_command_that_makes_them(tmp_path):
+    msg = bad("--env-id", "Walker2d-v4", "--expert-data", str(tmp_path / "none.npz"))
+    assert "python collect_experts.py --env-id Walker2d-v4" in msg
+
+
+def test_demos_of_another_env_name_both_shapes(tiny_demos):
+    msg = bad("--env-id", "Hopper-v4", "--expert-data", tiny_demos)
+    assert "(4,)" in msg and "(11,)" in msg and "(1,)" in msg and "(3,)" in msg
+
+
+def test_unreadable_demo_file(tmp_path):
+    path = tmp_path / "junk.npz"
+    path.write_text("not a zip file")
+    assert "not a readable demonstration file" in bad("--env-id", TINY_ENV, "--expert-data", str(path))
+
+
+def test_demo_file_missing_arrays(tmp_path):
+    path = tmp_path / "partial.npz"
+    np.savez(path, obs=np.zeros((3, 4), np.float32))
+    assert "lacks" in bad("--env-id", TINY_ENV, "--expert-data", str(path))
+
+
+def test_discrete_env_points_to_ppo(tiny_demos):
+    assert "vlbirl_ppo.py" in bad("--env-id", "CartPole-v1", "--expert-data", tiny_demos)
+
+
+def test_too_many_expert_episodes(tiny_demos):
+    assert "holds 3 episodes" in bad("--env-id", TINY_ENV, "--expert-data", tiny_demos, "--num-expert-episodes", "9")
