@@ -67,9 +67,9 @@ def test_classifier_loss_labels_expert_one_learner_zero():
     big = torch.full((8,), 20.0)
     assert v.classifier_loss(big, -big).item() < 1e-6  # expert says 1, learner says 0: right
     assert v.classifier_loss(-big, big).item() > 10.0  # swapped: wrong
-    e, l = torch.tensor([0.3, -1.2]), torch.tensor([0.7])
-    manual = -(torch.log(torch.sigmoid(e)).sum() + torch.log(1 - torch.sigmoid(l)).sum()) / 3
-    torch.testing.assert_close(v.classifier_loss(e, l), manual)
+    e, lrn = torch.tensor([0.3, -1.2]), torch.tensor([0.7])
+    manual = -(torch.log(torch.sigmoid(e)).sum() + torch.log(1 - torch.sigmoid(lrn)).sum()) / 3
+    torch.testing.assert_close(v.classifier_loss(e, lrn), manual)
 
 
 def test_optimality_logits_closed_form():

@@ -11,8 +11,6 @@ import torch
 from conftest import TINY_ENV, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-import vlbirl_td3
-
 TINY_IRL = (
     *("--env-id", TINY_ENV, "--total-timesteps", "600", "--learning-starts", "200", "--rollout-steps", "200"),
     *("--gradient-steps", "20", "--irl-updates", "3", "--eval-freq", "200", "--eval-episodes", "2"),
@@ -100,7 +98,8 @@ def test_collect_refuses_to_overwrite(tiny_demos):
 def test_collect_resumes_from_its_last_checkpoint(tmp_path):
     common = ("--env-id", TINY_ENV, "--learning-starts", "100", "--checkpoint-freq", "200", "--eval-freq", "200")
     common += ("--eval-episodes", "1", "--log-freq", "100", "--hidden-sizes", "16", "--num-episodes", "1")
-    run_script("collect_experts.py", *common, "--total-timesteps", "200", "--output", str(tmp_path / "a.npz"), cwd=str(tmp_path))
+    first = ("--total-timesteps", "200", "--output", str(tmp_path / "a.npz"))
+    run_script("collect_experts.py", *common, *first, cwd=str(tmp_path))
     (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
     proc = run_script(
         "collect_experts.py", *common, "--total-timesteps", "400", "--resume", run_dir, "--output", str(tmp_path / "b.npz")
@@ -114,16 +113,39 @@ def test_collect_resumes_from_its_last_checkpoint(tmp_path):
 
 def test_vlbirl_td3_end_to_end(tiny_demos, tmp_path):
     run_dir, summary = irl_run(tmp_path, tiny_demos)
-    for key in ("env_id", "seed", "total_timesteps", "eval_return_mean", "eval_return_std", "best_eval_return",
-                "expert_return_mean", "normalized_score", "ile", "sps", "args"):
+    for key in (
+        "env_id",
+        "seed",
+        "total_timesteps",
+        "eval_return_mean",
+        "eval_return_std",
+        "best_eval_return",
+        "expert_return_mean",
+        "normalized_score",
+        "ile",
+        "sps",
+        "args",
+    ):
         assert key in summary, key
     assert summary["final_eval_episodes"] == 5 and summary["ile_episodes"] == 3
     expert, rand = summary["expert_return_mean"], summary["random_return_mean"]
     assert summary["normalized_score"] == pytest.approx((summary["eval_return_mean"] - rand) / (expert - rand))
     logged = scalars(run_dir)
-    for tag in ("irl/classifier_loss", "irl/expert_accuracy", "irl/learner_accuracy", "irl/reverse_kl", "irl/reward_mean",
-                "irl/reward_var", "irl/q_mean", "irl/p_mean", "losses/qf_loss", "losses/actor_loss",
-                "eval/return_mean", "eval/ile", "charts/episodic_return"):
+    for tag in (
+        "irl/classifier_loss",
+        "irl/expert_accuracy",
+        "irl/learner_accuracy",
+        "irl/reverse_kl",
+        "irl/reward_mean",
+        "irl/reward_var",
+        "irl/q_mean",
+        "irl/p_mean",
+        "losses/qf_loss",
+        "losses/actor_loss",
+        "eval/return_mean",
+        "eval/ile",
+        "charts/episodic_return",
+    ):
         assert tag in logged, tag
     # updates once per iteration from learning_starts on (steps 200, 400, 600), each followed by an evaluation
     assert len(logged["irl/reverse_kl"]) == 3 and len(logged["eval/return_mean"]) == 3
