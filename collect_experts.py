@@ -280,7 +280,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
     action_noise = args.exploration_noise * actor.action_scale
     obs, _ = env.reset(seed=args.seed + start_step)
     recent_returns: list[float] = []
-    window_time = time.time()
+    start_time = window_time = time.time()
     for global_step in range(start_step, args.total_timesteps):
         if global_step < args.learning_starts:
             action = env.action_space.sample()
@@ -357,6 +357,8 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
             }
             torch.save(state, resume_path + ".tmp")
             os.replace(resume_path + ".tmp", resume_path)  # atomic: a kill mid-write keeps the last checkpoint
+    sps = (args.total_timesteps - start_step) / (time.time() - start_time)
+    print(f"trained steps {start_step}-{args.total_timesteps} at SPS {sps:.0f}", flush=True)
     env.close()
     return best_path
 

@@ -66,6 +66,10 @@ class Args:
     """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
     var_coef: float = 0.01
     """lambda: weight of the Var(r) penalty of Eq. objective"""
+    ignore_terminations: bool = False
+    """bootstrap through env terminations in TD3 and in q (not in the paper; README, "Termination bias")"""
+    mean_coef: float = 0.0
+    """weight of an E[mu^2] penalty that pins the reward's free constant (not in the paper; README, "Reward drift")"""
     policy_reward: Literal["mean", "sample"] = "mean"
     """the reward TD3 learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
     irl_hidden_sizes: tuple[int, ...] | None = None
@@ -288,17 +292,19 @@ def reward_loss(
     gamma: float,
     var_coef: float,
     optimality: str,
+    mean_coef: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Algorithm 1, line 8, Eq. objective: mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
 
     r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
-    closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss."""
+    closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
+    `mean_coef` > 0 adds mean_coef * E[mu^2], which is not in the paper (see the README, "Reward drift")."""
     r, mu, sigma = reward_net.sample(obs, actions)
     q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
     kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
     var = sigma.pow(2).mean()
     info = {"reverse_kl": kl, "reward_var": var, "q_mean": torch.sigmoid(q_logits).mean(), "mu": mu}
-    return kl + var_coef * var, info
+    return kl + var_coef * var + mean_coef * mu.pow(2).mean(), info
 
 
 def td3_critic_loss(qf: TwinQ, obs, actions, target_q) -> torch.Tensor:
@@ -499,6 +505,8 @@ if __name__ == "__main__":
 
     expert = {k: torch.as_tensor(demos[k], dtype=torch.float32, device=device) for k in ("obs", "actions", "next_obs")}
     expert["terminations"] = torch.as_tensor(demos["terminations"], dtype=torch.float32, device=device)
+    if args.ignore_terminations:
+        expert["terminations"].zero_()
     num_expert = len(expert["obs"])
 
     def value(obs: torch.Tensor) -> torch.Tensor:
@@ -541,7 +549,7 @@ if __name__ == "__main__":
                     action = (a + noise).clamp(action_low, action_high).cpu().numpy()
             next_obs, true_reward, terminated, truncated, info = env.step(action)
             # terminated ends bootstrapping; truncated (time limit) does not, and next_obs is the real s'
-            rb.add(obs, action, float(true_reward), next_obs, terminated)
+            rb.add(obs, action, float(true_reward), next_obs, terminated and not args.ignore_terminations)
             obs = next_obs
             global_step += 1
             if terminated or truncated:
@@ -573,7 +581,17 @@ if __name__ == "__main__":
                 p_logits = classifier(b_obs, b_actions)
                 v, v_next = value(b_obs), value(b_next_obs)
             r_loss, r_info = reward_loss(
-                reward_net, b_obs, b_actions, p_logits, v, v_next, b_terminations, args.gamma, args.var_coef, args.optimality
+                reward_net,
+                b_obs,
+                b_actions,
+                p_logits,
+                v,
+                v_next,
+                b_terminations,
+                args.gamma,
+                args.var_coef,
+                args.optimality,
+                args.mean_coef,
             )
             reward_optimizer.zero_grad(set_to_none=True)
             r_loss.backward()
