@@ -37,8 +37,8 @@ from torch.utils.tensorboard import SummaryWriter
 class Args:
     env_id: str = "Hopper-v4"
     """the gymnasium environment id"""
-    algo: Literal["td3"] = "td3"
-    """the expert's learning algorithm"""
+    algo: Literal["td3", "ppo", "a2c"] = "td3"
+    """the expert's learning algorithm: td3 (optimal continuous), ppo (optimal discrete, noisy continuous), a2c"""
     total_timesteps: int = 1_000_000
     """environment steps of expert training"""
     learning_starts: int = 10_000
@@ -74,13 +74,15 @@ class Args:
     log_freq: int = 5_000
     """print progress every this many steps"""
 
+    # shared by the learners; None takes the --algo's default (ALGO_DEFAULTS)
+    hidden_sizes: tuple[int, ...] | None = None
+    """hidden layer sizes (default: td3 [256,256], ppo and a2c [64,64])"""
+    learning_rate: float | None = None
+    """learning rate (default: td3 3e-4, ppo 3e-4, a2c 7e-4)"""
+    gamma: float | None = None
+    """discount factor (default: td3 0.99, ppo 0.999, a2c 0.995)"""
+
     # TD3, with the settings of Fujimoto et al.'s reference code (about twice as fast on a CPU as [400, 300])
-    hidden_sizes: tuple[int, ...] = (256, 256)
-    """hidden layer sizes of actor and critics"""
-    learning_rate: float = 3e-4
-    """Adam learning rate of actor and critics"""
-    gamma: float = 0.99
-    """discount factor"""
     tau: float = 0.005
     """target network Polyak rate"""
     batch_size: int = 256
@@ -95,6 +97,58 @@ class Args:
     """clip of the target policy smoothing noise"""
     policy_frequency: int = 2
     """delayed policy updates: one actor update per this many critic updates"""
+
+    # PPO and A2C (RL Baselines3 Zoo's LunarLander settings), over a vector of environments
+    num_envs: int | None = None
+    """parallel environments (default: ppo 16, a2c 8)"""
+    num_steps: int | None = None
+    """steps per environment per rollout (default: ppo 1024, a2c 5)"""
+    gae_lambda: float | None = None
+    """GAE lambda (default: ppo 0.98, a2c 1.0)"""
+    update_epochs: int = 4
+    """PPO epochs over each rollout (A2C: one gradient step per rollout)"""
+    minibatch_size: int = 64
+    """PPO minibatch size (A2C: the whole rollout)"""
+    clip_coef: float = 0.2
+    """PPO's clipping of the probability ratio"""
+    ent_coef: float | None = None
+    """entropy bonus coefficient (default: ppo 0.01, a2c 1e-5)"""
+    vf_coef: float = 0.5
+    """value loss coefficient"""
+    max_grad_norm: float = 0.5
+    """gradient norm clip"""
+    normalize_obs: bool | None = None
+    """normalise observations by running statistics, kept in the checkpoint (default: on for continuous actions)"""
+
+
+ALGO_DEFAULTS = {
+    "td3": {"hidden_sizes": (256, 256), "learning_rate": 3e-4, "gamma": 0.99},
+    "ppo": {
+        "hidden_sizes": (64, 64),
+        "learning_rate": 3e-4,
+        "gamma": 0.999,
+        "num_envs": 16,
+        "num_steps": 1024,
+        "gae_lambda": 0.98,
+        "ent_coef": 0.01,
+    },
+    "a2c": {
+        "hidden_sizes": (64, 64),
+        "learning_rate": 7e-4,
+        "gamma": 0.995,
+        "num_envs": 8,
+        "num_steps": 5,
+        "gae_lambda": 1.0,
+        "ent_coef": 1e-5,
+    },
+}
+
+
+def resolve_defaults(args: Args) -> Args:
+    for key, value in ALGO_DEFAULTS[args.algo].items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+    return args
 
 
 def make_env(env_id: str, seed: int) -> gym.Env:
@@ -124,6 +178,8 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return torch.tanh(self.net(obs)) * self.action_scale + self.action_bias
 
+    act = forward  # the deterministic action, the interface every expert policy has
+
 
 class EnsembleLinear(nn.Module):
     """`n` independent linear layers applied in one batched matmul: x (n, B, in) -> (n, B, out)."""
@@ -151,6 +207,49 @@ class TwinQ(nn.Module):
         for layer in self.layers[:-1]:
             x = F.relu(layer(x))
         return self.layers[-1](x).squeeze(-1)
+
+
+class ActorCritic(nn.Module):
+    """PPO's and A2C's policy and value networks (Tanh MLPs), for Discrete or Box actions, with the running
+    observation statistics as buffers, so that a checkpoint holds the normaliser with the weights."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], discrete: bool, normalize_obs: bool):
+        super().__init__()
+        self.discrete, self.normalize_obs = discrete, normalize_obs
+        self.actor = mlp([obs_dim, *hidden, act_dim], activation=nn.Tanh)
+        self.critic = mlp([obs_dim, *hidden, 1], activation=nn.Tanh)
+        self.log_std = nn.Parameter(torch.zeros(act_dim))  # unused by Discrete actions
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_var", torch.ones(obs_dim))
+        self.register_buffer("obs_count", torch.tensor(1e-4))
+
+    @torch.no_grad()
+    def update_obs_stats(self, obs: torch.Tensor):
+        """Chan et al.'s parallel update of the running mean and variance by a batch."""
+        batch_mean, batch_var, n = obs.mean(0), obs.var(0, unbiased=False), obs.shape[0]
+        delta, total = batch_mean - self.obs_mean, self.obs_count + n
+        self.obs_var.copy_((self.obs_var * self.obs_count + batch_var * n + delta.pow(2) * self.obs_count * n / total) / total)
+        self.obs_mean.add_(delta * n / total)
+        self.obs_count.copy_(total)
+
+    def normalize(self, obs: torch.Tensor) -> torch.Tensor:
+        if not self.normalize_obs:
+            return obs
+        return ((obs - self.obs_mean) / torch.sqrt(self.obs_var + 1e-8)).clamp(-10.0, 10.0)
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(self.normalize(obs)).squeeze(-1)
+
+    def dist(self, obs: torch.Tensor) -> torch.distributions.Distribution:
+        out = self.actor(self.normalize(obs))
+        if self.discrete:
+            return torch.distributions.Categorical(logits=out)
+        return torch.distributions.Normal(out, self.log_std.exp())
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action: the most likely one (Discrete) or the mean (Box, clipped by the env's caller)."""
+        out = self.actor(self.normalize(obs))
+        return out.argmax(-1) if self.discrete else out
 
 
 class ReplayBuffer:
@@ -197,37 +296,53 @@ class ReplayBuffer:
         self.ptr, self.size = state["ptr"], n
 
 
-def expert_checkpoint(actor: Actor, args: Args, env: gym.Env, global_step: int) -> dict:
+def expert_checkpoint(policy: nn.Module, args: Args, env: gym.Env, global_step: int) -> dict:
     """Everything needed to run the expert, in types that `torch.load(..., weights_only=True)` accepts."""
-    return {
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    ckpt = {
         "algo": args.algo,
         "env_id": args.env_id,
         "obs_dim": int(np.prod(env.observation_space.shape)),
-        "act_dim": int(np.prod(env.action_space.shape)),
+        "act_dim": int(env.action_space.n) if discrete else int(np.prod(env.action_space.shape)),
         "hidden_sizes": list(args.hidden_sizes),
-        "action_low": env.action_space.low.tolist(),
-        "action_high": env.action_space.high.tolist(),
-        "actor": {k: v.cpu() for k, v in actor.state_dict().items()},
+        "actor": {k: v.cpu() for k, v in policy.state_dict().items()},
         "training_steps": global_step,
     }
+    if not discrete:
+        ckpt.update(action_low=env.action_space.low.tolist(), action_high=env.action_space.high.tolist())
+    if args.algo != "td3":
+        ckpt.update(discrete=discrete, normalize_obs=bool(args.normalize_obs))
+    return ckpt
 
 
-def load_expert(path: str) -> tuple[Actor, dict]:
-    """The deterministic expert policy of a checkpoint written by this script."""
+def load_expert(path: str) -> tuple[nn.Module, dict]:
+    """The expert policy of a checkpoint written by this script; its `act` gives the deterministic action."""
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-        low, high = np.array(ckpt["action_low"]), np.array(ckpt["action_high"])
-        actor = Actor(ckpt["obs_dim"], ckpt["act_dim"], tuple(ckpt["hidden_sizes"]), low, high)
-        actor.load_state_dict(ckpt["actor"])
+        hidden = tuple(ckpt["hidden_sizes"])
+        if ckpt["algo"] == "td3":
+            low, high = np.array(ckpt["action_low"]), np.array(ckpt["action_high"])
+            policy = Actor(ckpt["obs_dim"], ckpt["act_dim"], hidden, low, high)
+        else:
+            policy = ActorCritic(ckpt["obs_dim"], ckpt["act_dim"], hidden, ckpt["discrete"], ckpt["normalize_obs"])
+        policy.load_state_dict(ckpt["actor"])
     except FileNotFoundError:
         sys.exit(f"error: no expert checkpoint at {path}; train one with `python collect_experts.py --env-id ENV`")
     except Exception as e:  # a corrupt file or another program's checkpoint
         sys.exit(f"error: {path} is not an expert checkpoint of collect_experts.py ({type(e).__name__}: {e})")
-    return actor.eval(), ckpt
+    return policy.eval(), ckpt
+
+
+def env_action(policy: nn.Module, obs: np.ndarray, env: gym.Env, device: torch.device):
+    """The policy's deterministic action for one observation, as env.step takes it."""
+    action = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
+    if isinstance(env.action_space, gym.spaces.Discrete):
+        return int(action)
+    return np.clip(action, env.action_space.low, env.action_space.high)
 
 
 @torch.no_grad()
-def evaluate(actor: Actor, env_id: str, seeds: list[int], device: torch.device) -> np.ndarray:
+def evaluate(policy: nn.Module, env_id: str, seeds: list[int], device: torch.device) -> np.ndarray:
     """True undiscounted return of the deterministic policy, one episode from each reset seed."""
     env = gym.make(env_id)
     returns = []
@@ -235,8 +350,7 @@ def evaluate(actor: Actor, env_id: str, seeds: list[int], device: torch.device) 
         obs, _ = env.reset(seed=seed)
         done, ret = False, 0.0
         while not done:
-            action = actor(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
-            obs, reward, terminated, truncated, _ = env.step(action)
+            obs, reward, terminated, truncated, _ = env.step(env_action(policy, obs, env, device))
             ret += float(reward)
             done = terminated or truncated
         returns.append(ret)
@@ -363,12 +477,160 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
     return best_path
 
 
-TRAINERS = {"td3": train_td3}
+def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
+    """PPO (Schulman et al., 2017), or A2C with --algo a2c: one plain policy-gradient step per rollout, no ratio
+    clipping, no epochs (synchronous A2C, Mnih et al., 2016). Returns the path of the best expert checkpoint."""
+    a2c = args.algo == "a2c"
+    # SAME_STEP autoreset: the step that ends an episode returns the next episode's first observation, and the
+    # real last observation in info["final_obs"], which a truncated step bootstraps from.
+    envs = gym.make_vec(
+        args.env_id,
+        num_envs=args.num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+    )
+    envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)
+    envs.action_space.seed(args.seed)
+    single_env = gym.make(args.env_id)  # for the spaces the checkpoint records
+    discrete = isinstance(envs.single_action_space, gym.spaces.Discrete)
+    if args.normalize_obs is None:
+        args.normalize_obs = not discrete
+    obs_dim = int(np.prod(envs.single_observation_space.shape))
+    act_dim = int(envs.single_action_space.n) if discrete else int(np.prod(envs.single_action_space.shape))
+    agent = ActorCritic(obs_dim, act_dim, args.hidden_sizes, discrete, args.normalize_obs).to(device)
+    if a2c:
+        optimizer = torch.optim.RMSprop(agent.parameters(), lr=args.learning_rate, alpha=0.99, eps=1e-5)
+    else:
+        optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    low = torch.as_tensor(single_env.action_space.low, device=device) if not discrete else None
+    high = torch.as_tensor(single_env.action_space.high, device=device) if not discrete else None
+
+    start_step, best_return = 0, -math.inf
+    resume_path, best_path = os.path.join(run_dir, "resume.pt"), os.path.join(run_dir, "expert.pt")
+    if os.path.exists(resume_path):
+        state = torch.load(resume_path, map_location=device, weights_only=True)
+        agent.load_state_dict(state["agent"])
+        optimizer.load_state_dict(state["optimizer"])
+        start_step, best_return = state["global_step"], state["best_return"]
+        print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
+
+    n, t_steps = args.num_envs, args.num_steps
+    obs_buf = torch.zeros(t_steps, n, obs_dim, device=device)
+    act_buf = torch.zeros((t_steps, n) if discrete else (t_steps, n, act_dim), device=device)
+    logp_buf, rew_buf, done_buf, val_buf = (torch.zeros(t_steps, n, device=device) for _ in range(4))
+    batch = n * t_steps
+    next_obs = torch.as_tensor(envs.reset(seed=args.seed + start_step)[0], dtype=torch.float32, device=device)
+    global_step, next_eval, next_ckpt, next_log = start_step, start_step + args.eval_freq, start_step + args.checkpoint_freq, 0
+    recent_returns: list[float] = []
+    start_time = window_time = time.time()
+    window_start = start_step
+    while global_step < args.total_timesteps:
+        for t in range(t_steps):
+            if args.normalize_obs:
+                agent.update_obs_stats(next_obs)
+            with torch.no_grad():
+                dist = agent.dist(next_obs)
+                action = dist.sample()
+                logp = dist.log_prob(action) if discrete else dist.log_prob(action).sum(-1)
+                val_buf[t] = agent.value(next_obs)
+            obs_buf[t], act_buf[t], logp_buf[t] = next_obs, action, logp
+            env_act = action.cpu().numpy() if discrete else action.clamp(low, high).cpu().numpy()
+            o, reward, terminated, truncated, info = envs.step(env_act)
+            reward = torch.as_tensor(reward, dtype=torch.float32, device=device)
+            if truncated.any():  # bootstrap through the time limit from the real last observation
+                idx = np.flatnonzero(truncated & ~terminated)
+                final = torch.as_tensor(np.stack(info["final_obs"][idx]), dtype=torch.float32, device=device)
+                with torch.no_grad():
+                    reward[idx] += args.gamma * agent.value(final)
+            rew_buf[t], done_buf[t] = reward, torch.as_tensor(terminated | truncated, dtype=torch.float32, device=device)
+            next_obs = torch.as_tensor(o, dtype=torch.float32, device=device)
+            global_step += n
+            if "episode" in info:
+                for i in np.flatnonzero(info["_episode"]):
+                    recent_returns = (recent_returns + [float(info["episode"]["r"][i])])[-20:]
+                    writer.add_scalar("charts/episodic_return", float(info["episode"]["r"][i]), global_step)
+                    writer.add_scalar("charts/episodic_length", int(info["episode"]["l"][i]), global_step)
+
+        # GAE(lambda); done_buf[t] = 1 means the episode ended at step t, so step t+1 starts a new one
+        with torch.no_grad():
+            adv = torch.zeros_like(rew_buf)
+            last_gae, next_value = torch.zeros(n, device=device), agent.value(next_obs)
+            for t in reversed(range(t_steps)):
+                not_done = 1.0 - done_buf[t]
+                delta = rew_buf[t] + args.gamma * next_value * not_done - val_buf[t]
+                last_gae = delta + args.gamma * args.gae_lambda * not_done * last_gae
+                adv[t], next_value = last_gae, val_buf[t]
+            returns = adv + val_buf
+        b_obs, b_act = obs_buf.reshape(batch, obs_dim), act_buf.reshape((batch,) if discrete else (batch, act_dim))
+        b_logp, b_adv, b_ret = logp_buf.reshape(-1), adv.reshape(-1), returns.reshape(-1)
+
+        epochs, mb_size = (1, batch) if a2c else (args.update_epochs, args.minibatch_size)
+        for _ in range(epochs):
+            perm = torch.randperm(batch, device=device)
+            for start in range(0, batch, mb_size):
+                mb = perm[start : start + mb_size]
+                dist = agent.dist(b_obs[mb])
+                logp = dist.log_prob(b_act[mb]) if discrete else dist.log_prob(b_act[mb]).sum(-1)
+                entropy = dist.entropy() if discrete else dist.entropy().sum(-1)
+                mb_adv = b_adv[mb]
+                if a2c:
+                    pg_loss = -(mb_adv * logp).mean()
+                else:
+                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                    ratio = (logp - b_logp[mb]).exp()
+                    pg_loss = torch.max(-mb_adv * ratio, -mb_adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
+                v_loss = 0.5 * (agent.value(b_obs[mb]) - b_ret[mb]).pow(2).mean()
+                loss = pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy.mean()
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                optimizer.step()
+        writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
+        writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
+        writer.add_scalar("losses/entropy", entropy.mean().item(), global_step)
+
+        if global_step >= next_log:
+            next_log = global_step + args.log_freq
+            sps = (global_step - window_start) / (time.time() - window_time)
+            window_start, window_time = global_step, time.time()
+            recent = f"{np.mean(recent_returns):9.1f}" if recent_returns else "      n/a"
+            print(
+                f"step {global_step:>9d}/{args.total_timesteps}  SPS {sps:5.0f}  recent return {recent}  "
+                f"best eval {best_return:9.1f}  time left {max(0, args.total_timesteps - global_step) / sps / 60:6.1f} min",
+                flush=True,
+            )
+            writer.add_scalar("charts/SPS", sps, global_step)
+        if global_step >= next_eval or global_step >= args.total_timesteps:
+            next_eval += args.eval_freq
+            seeds = list(range(args.seed * 100_000 + global_step, args.seed * 100_000 + global_step + args.eval_episodes))
+            eval_returns = evaluate(agent, args.env_id, seeds, device)
+            writer.add_scalar("eval/return_mean", eval_returns.mean(), global_step)
+            writer.add_scalar("eval/return_std", eval_returns.std(), global_step)
+            if eval_returns.mean() > best_return:
+                best_return = float(eval_returns.mean())
+                torch.save(expert_checkpoint(agent, args, single_env, global_step), best_path)
+        if global_step >= next_ckpt or global_step >= args.total_timesteps:
+            next_ckpt += args.checkpoint_freq
+            state = {
+                "agent": agent.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "global_step": global_step,
+                "best_return": best_return,
+            }
+            torch.save(state, resume_path + ".tmp")
+            os.replace(resume_path + ".tmp", resume_path)
+    print(f"trained steps {start_step}-{global_step} at SPS {(global_step - start_step) / (time.time() - start_time):.0f}")
+    envs.close()
+    return best_path
 
 
-def record_demonstrations(actor: Actor, env_id: str, seeds: list[int]) -> dict[str, np.ndarray]:
+TRAINERS = {"td3": train_td3, "ppo": train_actor_critic, "a2c": train_actor_critic}
+
+
+def record_demonstrations(policy: nn.Module, env_id: str, seeds: list[int]) -> dict[str, np.ndarray]:
     """Roll out the deterministic expert once from each reset seed and return the demonstration arrays."""
     env = gym.make(env_id)
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
     keys = ("obs", "actions", "next_obs", "rewards", "terminations", "truncations")
     data: dict[str, list] = {k: [] for k in keys}
     returns, lengths = [], []
@@ -377,7 +639,7 @@ def record_demonstrations(actor: Actor, env_id: str, seeds: list[int]) -> dict[s
             obs, _ = env.reset(seed=seed)
             done, ret, length = False, 0.0, 0
             while not done:
-                action = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+                action = env_action(policy, obs, env, torch.device("cpu"))
                 next_obs, reward, terminated, truncated, _ = env.step(action)
                 for key, value in zip(keys, (obs, action, next_obs, reward, terminated, truncated), strict=True):
                     data[key].append(value)
@@ -388,7 +650,7 @@ def record_demonstrations(actor: Actor, env_id: str, seeds: list[int]) -> dict[s
     env.close()
     return dict(
         obs=np.asarray(data["obs"], dtype=np.float32),
-        actions=np.asarray(data["actions"], dtype=np.float32),
+        actions=np.asarray(data["actions"], dtype=np.int64 if discrete else np.float32),
         next_obs=np.asarray(data["next_obs"], dtype=np.float32),
         rewards=np.asarray(data["rewards"], dtype=np.float32),
         terminations=np.asarray(data["terminations"], dtype=bool),
@@ -418,7 +680,7 @@ def refuse_to_overwrite(*paths: str):
 
 
 if __name__ == "__main__":
-    args = tyro.cli(Args)
+    args = resolve_defaults(tyro.cli(Args))
     output = args.output or f"experts/{args.env_id}.npz"
     ckpt_out = os.path.splitext(output)[0] + ".pt"
     if not args.overwrite:  # re-recording from a checkpoint leaves that checkpoint as it is
@@ -444,11 +706,11 @@ if __name__ == "__main__":
         writer.close()
         print(f"training took {(time.time() - train_start) / 60:.1f} min; best checkpoint {checkpoint_path}", flush=True)
 
-    actor, ckpt = load_expert(checkpoint_path)
+    policy, ckpt = load_expert(checkpoint_path)
     if ckpt["env_id"] != args.env_id:
         sys.exit(f"error: {checkpoint_path} is an expert for {ckpt['env_id']}, not --env-id {args.env_id}")
     seeds = list(range(args.demo_seed, args.demo_seed + args.num_episodes))
-    demos = record_demonstrations(actor, args.env_id, seeds)
+    demos = record_demonstrations(policy, args.env_id, seeds)
     meta = {
         "env_id": args.env_id,
         "algo": ckpt["algo"],
