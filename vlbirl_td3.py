@@ -307,6 +307,58 @@ def reward_loss(
     return kl + var_coef * var + mean_coef * mu.pow(2).mean(), info
 
 
+def irl_update(
+    classifier: Classifier,
+    reward_net: RewardNet,
+    classifier_optimizer: torch.optim.Optimizer,
+    reward_optimizer: torch.optim.Optimizer,
+    value,
+    expert_batch: tuple[torch.Tensor, ...],
+    learner_batch: tuple[torch.Tensor, ...],
+    args,
+) -> dict[str, torch.Tensor]:
+    """Algorithm 1, lines 7-8 on one expert and one learner minibatch, each (s, a, s', terminated); `value` is the
+    learner's V. Returns the figures to log, as tensors (read once an iteration, not at every update)."""
+    e_obs, e_actions, e_next_obs, e_terminations = expert_batch
+    l_obs, l_actions, l_next_obs, l_terminations = learner_batch
+    # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. classifier)
+    expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
+    c_loss = classifier_loss(expert_logits, learner_logits)
+    classifier_optimizer.zero_grad(set_to_none=True)
+    c_loss.backward()
+    classifier_optimizer.step()
+
+    # Algorithm 1, line 8: update R_phi by Eq. objective on the expert and the learner pairs together
+    obs, actions = torch.cat([e_obs, l_obs]), torch.cat([e_actions, l_actions])
+    next_obs, terminations = torch.cat([e_next_obs, l_next_obs]), torch.cat([e_terminations, l_terminations])
+    with torch.no_grad():
+        p_logits = classifier(obs, actions)
+        v, v_next = value(obs), value(next_obs)
+    r_loss, info = reward_loss(
+        reward_net, obs, actions, p_logits, v, v_next, terminations, args.gamma, args.var_coef, args.optimality, args.mean_coef
+    )
+    reward_optimizer.zero_grad(set_to_none=True)
+    r_loss.backward()
+    reward_optimizer.step()
+
+    mu, n_e = info["mu"].detach(), len(e_obs)
+    return {
+        "losses/classifier_loss": c_loss.detach(),
+        "losses/reward_loss": r_loss.detach(),
+        "irl/classifier_loss": c_loss.detach(),
+        "irl/expert_accuracy": (expert_logits > 0).float().mean(),
+        "irl/learner_accuracy": (learner_logits < 0).float().mean(),
+        "irl/reverse_kl": info["reverse_kl"].detach(),
+        "irl/reward_mean": mu.mean(),
+        "irl/reward_mean_expert": mu[:n_e].mean(),
+        "irl/reward_mean_learner": mu[n_e:].mean(),
+        "irl/reward_var": info["reward_var"].detach(),
+        "irl/q_mean": info["q_mean"].detach(),
+        "irl/p_mean": torch.sigmoid(p_logits).mean(),
+        "learner_mu": mu[n_e:],
+    }
+
+
 def td3_critic_loss(qf: TwinQ, obs, actions, target_q) -> torch.Tensor:
     """Both critics regress on the one clipped double-Q target: sum over the two of their mean squared errors."""
     return F.mse_loss(qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
@@ -537,7 +589,7 @@ if __name__ == "__main__":
     obs, _ = env.reset(seed=args.seed)
     start_time = time.time()
     global_step = 0
-    while global_step < args.total_timesteps:
+    while global_step < args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi (plus exploration noise) into B
         for _ in range(min(args.rollout_steps, args.total_timesteps - global_step)):
             if global_step < args.learning_starts:
@@ -564,38 +616,18 @@ if __name__ == "__main__":
             l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
             # Algorithm 1, line 6: a random minibatch of expert pairs
             idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
-            e_obs, e_actions = expert["obs"][idx], expert["actions"][idx]
-            e_next_obs, e_terminations = expert["next_obs"][idx], expert["terminations"][idx]
-
-            # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. classifier)
-            expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
-            c_loss = classifier_loss(expert_logits, learner_logits)
-            classifier_optimizer.zero_grad(set_to_none=True)
-            c_loss.backward()
-            classifier_optimizer.step()
-
-            # Algorithm 1, line 8: update R_phi by Eq. objective on expert and learner pairs together
-            b_obs, b_actions = torch.cat([e_obs, l_obs]), torch.cat([e_actions, l_actions])
-            b_next_obs, b_terminations = torch.cat([e_next_obs, l_next_obs]), torch.cat([e_terminations, l_terminations])
-            with torch.no_grad():
-                p_logits = classifier(b_obs, b_actions)
-                v, v_next = value(b_obs), value(b_next_obs)
-            r_loss, r_info = reward_loss(
+            expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
+            # Algorithm 1, lines 7-8: a classifier step and a reward step
+            irl_info = irl_update(
+                classifier,
                 reward_net,
-                b_obs,
-                b_actions,
-                p_logits,
-                v,
-                v_next,
-                b_terminations,
-                args.gamma,
-                args.var_coef,
-                args.optimality,
-                args.mean_coef,
+                classifier_optimizer,
+                reward_optimizer,
+                value,
+                expert_batch,
+                (l_obs, l_actions, l_next_obs, l_terminations),
+                args,
             )
-            reward_optimizer.zero_grad(set_to_none=True)
-            r_loss.backward()
-            reward_optimizer.step()
 
         # Algorithm 1, line 9: update pi_psi by TD3 on the learned reward, recomputed from R_phi at each step
         for gradient_step in range(args.gradient_steps):
@@ -614,26 +646,10 @@ if __name__ == "__main__":
                     torch._foreach_lerp_(targets, online, args.tau)
 
         # once an iteration: the last updates' figures
-        mu = r_info["mu"].detach()
-        n_e = args.irl_batch_size
-        metrics = {
-            "losses/qf_loss": qf_loss.item(),
-            "losses/actor_loss": actor_loss.item(),
-            "losses/classifier_loss": c_loss.item(),
-            "losses/reward_loss": r_loss.item(),
-            "irl/classifier_loss": c_loss.item(),
-            "irl/expert_accuracy": (expert_logits > 0).float().mean().item(),
-            "irl/learner_accuracy": (learner_logits < 0).float().mean().item(),
-            "irl/reverse_kl": r_info["reverse_kl"].item(),
-            "irl/reward_mean": mu.mean().item(),
-            "irl/reward_mean_expert": mu[:n_e].mean().item(),
-            "irl/reward_mean_learner": mu[n_e:].mean().item(),
-            "irl/reward_var": r_info["reward_var"].item(),
-            "irl/q_mean": r_info["q_mean"].item(),
-            "irl/p_mean": torch.sigmoid(p_logits).mean().item(),
-            "irl/reward_true_corr": pearson(mu[n_e:], l_true_rewards),
-            "charts/SPS": global_step / (time.time() - start_time),
-        }
+        metrics = {k: float(v) for k, v in irl_info.items() if k != "learner_mu"}
+        metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"], l_true_rewards)
+        metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
+        metrics["charts/SPS"] = global_step / (time.time() - start_time)
         for key, val in metrics.items():
             writer.add_scalar(key, val, global_step)
 

@@ -169,3 +169,27 @@ def test_twin_q_is_two_independent_critics():
     assert q.shape == (2, 4) and not torch.allclose(q[0], q[1])
     q[0].sum().backward()
     assert qf.layers[0].weight.grad[1].abs().sum() == 0 and qf.layers[0].weight.grad[0].abs().sum() > 0
+
+
+def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone():
+    classifier, reward_net, actor, qf = nets()
+    c_opt = torch.optim.Adam(classifier.parameters(), lr=1e-2)
+    r_opt = torch.optim.Adam(reward_net.parameters(), lr=1e-2)
+    learner_before = [p.clone() for p in [*actor.parameters(), *qf.parameters()]]
+    obs, act, next_obs = batch(128)
+    expert_batch = (obs + 2.0, act * 0.1, next_obs + 2.0, torch.zeros(128))  # a separable "expert"
+    learner_batch = (obs, act, next_obs, torch.zeros(128))
+    args = SimpleNamespace(gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.0)
+
+    def value(o):
+        return qf(o, actor(o)).min(0).values
+
+    first = v.irl_update(classifier, reward_net, c_opt, r_opt, value, expert_batch, learner_batch, args)
+    for _ in range(100):
+        last = v.irl_update(classifier, reward_net, c_opt, r_opt, value, expert_batch, learner_batch, args)
+    assert last["irl/classifier_loss"] < 0.5 * first["irl/classifier_loss"]
+    assert last["irl/expert_accuracy"] == 1.0 and last["irl/learner_accuracy"] == 1.0
+    assert last["irl/reverse_kl"] < first["irl/reverse_kl"]
+    assert last["irl/reward_mean_expert"] > last["irl/reward_mean_learner"]  # the expert's pairs earn more
+    for before, after in zip(learner_before, [*actor.parameters(), *qf.parameters()], strict=True):
+        assert torch.equal(before, after)
