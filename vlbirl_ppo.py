@@ -1,0 +1,722 @@
+"""VLB-IRL with a PPO learner, for discrete-action tasks (LunarLander).
+
+Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui and Doshi). Read beside
+`ALGORITHM.md`, which fixes how this project reads the paper's equations. In short:
+
+- C_theta(s, a), the classifier, gives the "true" optimality p(O=1 | s, a) = sigmoid(C_theta(s, a)) (Eq. classifier).
+- R_phi(s, a) = N(mu, sigma^2) is the learned reward; a sample is r = mu + sigma * eps (reparameterisation).
+- q(O=1 | r) = sigmoid(r + gamma * V(s') - V(s)) (Eq. advantage_optimality), or sigmoid(r) with `--optimality reward`.
+- R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. objective, read with sigmoid(A) for the
+  paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
+- PPO learns on r from R_phi, recomputed after each reward update; the environment reward is only logged and evaluated.
+- Discrete actions enter C_theta and R_phi one-hot. B is a FIFO of past rollouts, apart from PPO's on-policy batch.
+
+    python vlbirl_ppo.py --env-id LunarLander-v3
+"""
+
+import copy
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+import tyro
+from torch import nn
+from torch.utils.tensorboard import SummaryWriter
+
+
+@dataclass
+class Args:
+    env_id: str = "LunarLander-v3"
+    """the gymnasium environment id (LunarLander-v2 is gone from gymnasium 1.x)"""
+    expert_data: str | None = None
+    """the demonstration file (default: experts/{env_id}.npz), written by collect_experts.py"""
+    num_expert_episodes: int | None = None
+    """use only the first this many demonstration episodes (default: all)"""
+    total_timesteps: int = 1_000_000
+    """environment steps of the learner"""
+    seed: int = 1
+    """seed of torch, numpy, the envs and their action spaces"""
+    exp_name: str = "vlbirl_ppo"
+    """the experiment name, part of the run folder"""
+    runs_dir: str = "runs"
+    """where run folders runs/{env}__{exp}__{seed}__{time} are made"""
+    cuda: bool = False
+    """train on CUDA when it is available"""
+    torch_threads: int = 1
+    """torch CPU threads (one is fastest and steadiest for these small networks)"""
+    track: bool = False
+    """log to Weights & Biases (needs `pip install wandb`)"""
+    wandb_project_name: str = "vlbirl"
+    """the W&B project"""
+    capture_video: bool = False
+    """record the first episode of the final evaluation (needs `pip install moviepy`)"""
+    save_model: bool = False
+    """also save the last networks and optimizers (runs/.../final.pt); the best checkpoint is always saved"""
+
+    # VLB-IRL (ALGORITHM.md; Appendix tables for the reward and classifier networks)
+    optimality: Literal["advantage", "reward"] = "advantage"
+    """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
+    var_coef: float = 0.01
+    """lambda: weight of the Var(r) penalty of Eq. objective"""
+    ignore_terminations: bool = False
+    """bootstrap through env terminations in PPO and in q (not in the paper; README, "Termination bias")"""
+    mean_coef: float = 0.0
+    """weight of an E[mu^2] penalty that pins the reward's free constant (not in the paper; README, "Reward drift")"""
+    policy_reward: Literal["mean", "sample"] = "mean"
+    """the reward PPO learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
+    irl_hidden_sizes: tuple[int, ...] = (16, 16)
+    """hidden sizes of classifier and reward net (paper, LunarLander: [16,16])"""
+    classifier_lr: float = 1e-3
+    """Adam learning rate of the classifier C_theta"""
+    reward_lr: float = 1e-3
+    """Adam learning rate of the reward network R_phi"""
+    irl_batch_size: int = 64
+    """expert and learner minibatch size of each classifier and reward update (each side; paper, LunarLander: 64)"""
+    irl_updates: int = 20
+    """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
+    buffer_size: int = 100_000
+    """capacity of B, the FIFO of past learner rollouts that the classifier and reward net sample (Appendix)"""
+
+    # PPO learner (paper, Appendix table "learner policy ... discrete"; the rest Stable-Baselines3's defaults)
+    num_envs: int = 8
+    """parallel environments"""
+    num_steps: int = 256
+    """steps per environment per iteration (Algorithm 1, lines 3-4): a rollout of num_envs * num_steps"""
+    learning_rate: float = 1e-3
+    """Adam learning rate of PPO"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    update_epochs: int = 10
+    """PPO epochs over each rollout"""
+    minibatch_size: int = 100
+    """PPO minibatch size (paper: batch size 100)"""
+    clip_coef: float = 0.2
+    """PPO's clipping of the probability ratio"""
+    ent_coef: float = 0.01
+    """entropy bonus coefficient"""
+    vf_coef: float = 0.5
+    """value loss coefficient"""
+    max_grad_norm: float = 0.5
+    """gradient norm clip"""
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    """hidden layer sizes of PPO's actor and critic (Tanh)"""
+
+    # evaluation (paper, Sec. 5: best-return checkpoint, 50 test episodes)
+    eval_freq: int = 10_000
+    """evaluate the deterministic (argmax) policy on the true reward every this many steps"""
+    eval_episodes: int = 10
+    """episodes per periodic evaluation (from the first demonstration episodes' reset seeds)"""
+    final_eval_episodes: int = 50
+    """episodes of the final evaluation of the best checkpoint"""
+
+
+def make_env(env_id: str, num_envs: int, seed: int) -> gym.vector.VectorEnv:
+    """A vector of environments that records episode statistics. SAME_STEP autoreset: the step that ends an episode
+    returns the next episode's first observation, and the real last one in info["final_obs"]."""
+    envs = gym.make_vec(
+        env_id,
+        num_envs=num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+    )
+    envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)
+    envs.action_space.seed(seed)
+    return envs
+
+
+def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
+    layers = []
+    for i in range(len(sizes) - 1):
+        layers += [nn.Linear(sizes[i], sizes[i + 1]), activation()]
+    return nn.Sequential(*layers[:-1])
+
+
+class Agent(nn.Module):
+    """pi_psi and its critic V: PPO's categorical policy and value networks (Tanh MLPs)."""
+
+    def __init__(self, obs_dim: int, n_actions: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.actor = mlp([obs_dim, *hidden, n_actions], activation=nn.Tanh)
+        self.critic = mlp([obs_dim, *hidden, 1], activation=nn.Tanh)
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        """V(s), the V of Eq. advantage_optimality."""
+        return self.critic(obs).squeeze(-1)
+
+    def dist(self, obs: torch.Tensor) -> torch.distributions.Categorical:
+        return torch.distributions.Categorical(logits=self.actor(obs))
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic action of evaluation: the most likely one."""
+        return self.actor(obs).argmax(-1)
+
+
+class Classifier(nn.Module):
+    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. classifier)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation=nn.LeakyReLU)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, act], -1)).squeeze(-1)
+
+
+class RewardNet(nn.Module):
+    """R_phi(s, a) = N(mu, sigma^2): returns (mu, log sigma), two heads on one LeakyReLU trunk."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
+        self.head = nn.Linear(hidden[-1], 2)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, log_sigma = self.head(self.trunk(torch.cat([obs, act], -1))).unbind(-1)
+        return mu, log_sigma.clamp(-10.0, 2.0)
+
+    def sample(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """r = mu + sigma * eps, eps ~ N(0, 1) (the reparameterisation of Sec. 3.3); returns (r, mu, sigma)."""
+        mu, log_sigma = self(obs, act)
+        sigma = log_sigma.exp()
+        return mu + sigma * torch.randn_like(mu), mu, sigma
+
+
+class RolloutFIFO:
+    """B of Algorithm 1: a FIFO of past learner rollouts, (s, a one-hot, s', terminated) and the true reward (kept only
+    for logging), from which the classifier and reward net draw i.i.d. minibatches (Appendix: no forgetting)."""
+
+    def __init__(self, capacity: int, obs_dim: int, n_actions: int, device: torch.device):
+        self.capacity, self.ptr, self.size = capacity, 0, 0
+        self.obs = torch.zeros(capacity, obs_dim, device=device)
+        self.next_obs = torch.zeros(capacity, obs_dim, device=device)
+        self.actions = torch.zeros(capacity, n_actions, device=device)
+        self.true_rewards = torch.zeros(capacity, device=device)
+        self.terminations = torch.zeros(capacity, device=device)
+
+    def add(self, obs, actions, true_rewards, next_obs, terminations):
+        """Add a batch of transitions, overwriting the oldest ones once full."""
+        n = len(obs)
+        idx = (self.ptr + torch.arange(n, device=self.obs.device)) % self.capacity
+        for key, val in zip(
+            ("obs", "actions", "true_rewards", "next_obs", "terminations"),
+            (obs, actions, true_rewards, next_obs, terminations),
+            strict=True,
+        ):
+            getattr(self, key)[idx] = val
+        self.ptr = (self.ptr + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int):
+        idx = torch.randint(0, self.size, (batch_size,), device=self.obs.device)
+        return self.obs[idx], self.actions[idx], self.next_obs[idx], self.terminations[idx], self.true_rewards[idx]
+
+
+def one_hot(actions: torch.Tensor, n_actions: int) -> torch.Tensor:
+    """Discrete actions as C_theta and R_phi take them."""
+    return F.one_hot(actions.long(), n_actions).float()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Losses: small functions, so that tests can check each one against its closed form.
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def bernoulli_reverse_kl(q_logits: torch.Tensor, p_logits: torch.Tensor) -> torch.Tensor:
+    """KL(Bernoulli(q) || Bernoulli(p)) elementwise, from logits, through log-sigmoids (finite for q, p near 0 or 1)."""
+    q = torch.sigmoid(q_logits)
+    log_q, log_1mq = F.logsigmoid(q_logits), F.logsigmoid(-q_logits)
+    log_p, log_1mp = F.logsigmoid(p_logits), F.logsigmoid(-p_logits)
+    return q * (log_q - log_p) + (1.0 - q) * (log_1mq - log_1mp)
+
+
+def classifier_loss(expert_logits: torch.Tensor, learner_logits: torch.Tensor) -> torch.Tensor:
+    """Algorithm 1, line 7: binary logistic regression, expert pairs labelled 1, pairs from B labelled 0."""
+    logits = torch.cat([expert_logits, learner_logits])
+    labels = torch.cat([torch.ones_like(expert_logits), torch.zeros_like(learner_logits)])
+    return F.binary_cross_entropy_with_logits(logits, labels)
+
+
+def optimality_logits(
+    r: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, terminations: torch.Tensor, gamma: float, optimality: str
+) -> torch.Tensor:
+    """The logit of q(O=1 | r): r + gamma (1 - terminated) V(s') - V(s) (Eq. advantage_optimality) or r (Eq.
+    instant_reward_optimality). V is the learner's, and is held fixed here."""
+    if optimality == "reward":
+        return r
+    return r + gamma * (1.0 - terminations) * v_next.detach() - v.detach()
+
+
+def reward_loss(
+    reward_net: RewardNet,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    p_logits: torch.Tensor,
+    v: torch.Tensor,
+    v_next: torch.Tensor,
+    terminations: torch.Tensor,
+    gamma: float,
+    var_coef: float,
+    optimality: str,
+    mean_coef: float = 0.0,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Algorithm 1, line 8, Eq. objective: mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
+
+    r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
+    closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
+    `mean_coef` > 0 adds mean_coef * E[mu^2], which is not in the paper (see the README, "Reward drift")."""
+    r, mu, sigma = reward_net.sample(obs, actions)
+    q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
+    kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
+    var = sigma.pow(2).mean()
+    info = {"reverse_kl": kl, "reward_var": var, "q_mean": torch.sigmoid(q_logits).mean(), "mu": mu}
+    return kl + var_coef * var + mean_coef * mu.pow(2).mean(), info
+
+
+def irl_update(
+    classifier: Classifier,
+    reward_net: RewardNet,
+    classifier_optimizer: torch.optim.Optimizer,
+    reward_optimizer: torch.optim.Optimizer,
+    value,
+    expert_batch: tuple[torch.Tensor, ...],
+    learner_batch: tuple[torch.Tensor, ...],
+    args,
+) -> dict[str, torch.Tensor]:
+    """Algorithm 1, lines 7-8 on one expert and one learner minibatch, each (s, a, s', terminated); `value` is the
+    learner's V. Returns the figures to log, as tensors (read once an iteration, not at every update)."""
+    e_obs, e_actions, e_next_obs, e_terminations = expert_batch
+    l_obs, l_actions, l_next_obs, l_terminations = learner_batch
+    # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. classifier)
+    expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
+    c_loss = classifier_loss(expert_logits, learner_logits)
+    classifier_optimizer.zero_grad(set_to_none=True)
+    c_loss.backward()
+    classifier_optimizer.step()
+
+    # Algorithm 1, line 8: update R_phi by Eq. objective on the expert and the learner pairs together
+    obs, actions = torch.cat([e_obs, l_obs]), torch.cat([e_actions, l_actions])
+    next_obs, terminations = torch.cat([e_next_obs, l_next_obs]), torch.cat([e_terminations, l_terminations])
+    with torch.no_grad():
+        p_logits = classifier(obs, actions)
+        v, v_next = value(obs), value(next_obs)
+    r_loss, info = reward_loss(
+        reward_net, obs, actions, p_logits, v, v_next, terminations, args.gamma, args.var_coef, args.optimality, args.mean_coef
+    )
+    reward_optimizer.zero_grad(set_to_none=True)
+    r_loss.backward()
+    reward_optimizer.step()
+
+    mu, n_e = info["mu"].detach(), len(e_obs)
+    return {
+        "losses/classifier_loss": c_loss.detach(),
+        "losses/reward_loss": r_loss.detach(),
+        "irl/classifier_loss": c_loss.detach(),
+        "irl/expert_accuracy": (expert_logits > 0).float().mean(),
+        "irl/learner_accuracy": (learner_logits < 0).float().mean(),
+        "irl/reverse_kl": info["reverse_kl"].detach(),
+        "irl/reward_mean": mu.mean(),
+        "irl/reward_mean_expert": mu[:n_e].mean(),
+        "irl/reward_mean_learner": mu[n_e:].mean(),
+        "irl/reward_var": info["reward_var"].detach(),
+        "irl/q_mean": info["q_mean"].detach(),
+        "irl/p_mean": torch.sigmoid(p_logits).mean(),
+        "learner_mu": mu[n_e:],
+    }
+
+
+@torch.no_grad()
+def learned_reward(reward_net: RewardNet, obs, actions, policy_reward: str) -> torch.Tensor:
+    """The reward PPO sees (Algorithm 1, line 9): R_phi's mean, or a reparameterised sample, never the env's."""
+    if policy_reward == "mean":
+        return reward_net(obs, actions)[0]
+    return reward_net.sample(obs, actions)[0]
+
+
+def gae(rewards, values, next_values, terminations, truncations, gamma: float, lam: float):
+    """GAE(lambda) over a rollout of shape (T, N). next_values[t] = V(s'_t) of the real next state: a terminated
+    step does not bootstrap, a truncated one (time limit) does, and both end the trace. Returns (advantages, returns)."""
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    for t in reversed(range(len(rewards))):
+        delta = rewards[t] + gamma * (1.0 - terminations[t]) * next_values[t] - values[t]
+        last = delta + gamma * lam * (1.0 - torch.maximum(terminations[t], truncations[t])) * last
+        advantages[t] = last
+    return advantages, advantages + values
+
+
+def ppo_advantages(reward_net: RewardNet, rollout: dict[str, torch.Tensor], args):
+    """PPO's advantages and returns from the learned reward, recomputed from R_phi after its update (Algorithm 1,
+    line 9). The rollout's true rewards are not read."""
+    rewards = learned_reward(reward_net, rollout["obs"], rollout["actions_onehot"], args.policy_reward)
+    return gae(
+        rewards,
+        rollout["values"],
+        rollout["next_values"],
+        rollout["terminations"],
+        rollout["truncations"],
+        args.gamma,
+        args.gae_lambda,
+    )
+
+
+def ppo_loss(agent: Agent, obs, actions, old_logp, advantages, returns, args) -> tuple[torch.Tensor, dict]:
+    """PPO's clipped surrogate, value regression and entropy bonus on one minibatch."""
+    dist = agent.dist(obs)
+    ratio = (dist.log_prob(actions) - old_logp).exp()
+    adv = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
+    v_loss = 0.5 * (agent.value(obs) - returns).pow(2).mean()
+    entropy = dist.entropy().mean()
+    loss = pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy
+    return loss, {
+        "losses/policy_loss": pg_loss.detach(),
+        "losses/value_loss": v_loss.detach(),
+        "losses/entropy": entropy.detach(),
+    }
+
+
+def pearson(x: torch.Tensor, y: torch.Tensor) -> float:
+    """Pearson correlation; NaN where either side is constant (InvertedPendulum's reward is always 1)."""
+    x, y = x - x.mean(), y - y.mean()
+    norm = x.norm() * y.norm()
+    return float((x * y).sum() / norm) if norm > 0 else math.nan
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Demonstrations and evaluation
+# ---------------------------------------------------------------------------------------------------------------
+
+DEMO_KEYS = (
+    "obs",
+    "actions",
+    "next_obs",
+    "rewards",
+    "terminations",
+    "truncations",
+    "episode_returns",
+    "episode_lengths",
+    "episode_seeds",
+)
+
+
+class DemoError(ValueError):
+    """A demonstration file that is missing, unreadable or does not fit the environment."""
+
+
+def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None) -> dict[str, np.ndarray]:
+    """Read and check a demonstration file of collect_experts.py; keep its first `num_episodes` episodes."""
+    env_id = env.spec.id if env.spec else "ENV"
+    if not os.path.exists(path):
+        raise DemoError(
+            f"no demonstrations at {path}; make them with "
+            f"`python collect_experts.py --env-id {env_id} --algo ppo --output {path}`"
+        )
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except Exception as e:
+        raise DemoError(f"{path} is not a readable demonstration file (.npz of collect_experts.py): {e}") from None
+    missing = [k for k in DEMO_KEYS if k not in data]
+    if missing:
+        raise DemoError(f"{path} is not a demonstration file of collect_experts.py: it lacks {', '.join(missing)}")
+    obs_shape, n_actions = env.observation_space.shape, int(env.action_space.n)
+    actions = data["actions"]
+    fits = actions.ndim == 1 and np.issubdtype(actions.dtype, np.integer) and (len(actions) == 0 or actions.max() < n_actions)
+    if data["obs"].shape[1:] != obs_shape or not fits:
+        raise DemoError(
+            f"{path} holds observations of shape {data['obs'].shape[1:]} and actions of shape {actions.shape[1:]} "
+            f"({actions.dtype}), but {env_id} has observations of shape {obs_shape} and Discrete({n_actions}) actions "
+            f"(integers of shape ()); use the demonstrations of this env (--expert-data) or its --env-id"
+        )
+    lengths = data["episode_lengths"]
+    if lengths.sum() != len(data["obs"]):
+        raise DemoError(f"{path} is inconsistent: episode_lengths add up to {lengths.sum()}, not {len(data['obs'])} rows")
+    if num_episodes is not None:
+        if not 1 <= num_episodes <= len(lengths):
+            raise DemoError(f"--num-expert-episodes {num_episodes}: {path} holds {len(lengths)} episodes")
+        rows = int(lengths[:num_episodes].sum())
+        for k in ("obs", "actions", "next_obs", "rewards", "terminations", "truncations"):
+            data[k] = data[k][:rows]
+    return data
+
+
+@torch.no_grad()
+def evaluate(agent: Agent, env_id: str, seeds: list[int], device: torch.device, video_folder: str | None = None):
+    """True undiscounted return of the deterministic (argmax) policy, one episode from each reset seed."""
+    env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
+    if video_folder:
+        env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
+    returns = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        done, ret = False, 0.0
+        while not done:
+            action = int(agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device)))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            ret += float(reward)
+            done = terminated or truncated
+        returns.append(ret)
+    env.close()
+    return np.array(returns)
+
+
+def random_policy_returns(env_id: str, seeds: list[int]) -> np.ndarray:
+    """True return of uniformly random actions from the same starts: the 0 of the normalized score."""
+    env = gym.make(env_id)
+    returns = []
+    for seed in seeds:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        done, ret = False, 0.0
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            ret += float(reward)
+            done = terminated or truncated
+        returns.append(ret)
+    env.close()
+    return np.array(returns)
+
+
+def new_run_dir(args: Args) -> tuple[str, str]:
+    """A fresh runs/{env}__{exp}__{seed}__{time} folder; an existing one is never reused."""
+    stamp = int(time.time())
+    while os.path.exists(os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")):
+        stamp += 1
+    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}"
+    path = os.path.join(args.runs_dir, run_name)
+    os.makedirs(path)
+    return run_name, path
+
+
+def fail(message: str):
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
+    batch_size = args.num_envs * args.num_steps
+    if min(args.irl_updates, args.num_envs, args.num_steps, args.eval_episodes, args.final_eval_episodes) < 1:
+        fail("--irl-updates, --num-envs, --num-steps, --eval-episodes and --final-eval-episodes must be >= 1")
+    if args.total_timesteps < batch_size:
+        fail(f"--total-timesteps {args.total_timesteps} is below one rollout (--num-envs x --num-steps = {batch_size})")
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    try:
+        env = gym.make(args.env_id)
+    except gym.error.Error as e:
+        fail(f"cannot make --env-id {args.env_id}: {e}")
+    if not isinstance(env.action_space, gym.spaces.Discrete):
+        fail(f"{args.env_id} has a {type(env.action_space).__name__} action space; PPO here needs Discrete: use vlbirl_td3.py")
+    try:
+        demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
+    except DemoError as e:
+        fail(str(e))
+    if args.capture_video:
+        try:
+            import moviepy  # noqa: F401  (gymnasium's RecordVideo writes through it)
+        except ImportError:
+            fail("--capture-video needs moviepy: `pip install moviepy`")
+
+    run_name, run_dir = new_run_dir(args)
+    if args.track:
+        try:
+            import wandb
+        except ImportError:
+            fail("--track needs wandb: `pip install wandb`")
+        wandb.init(project=args.wandb_project_name, sync_tensorboard=True, config=vars(args), name=run_name, save_code=True)
+    writer = SummaryWriter(run_dir)
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+
+    envs = make_env(args.env_id, args.num_envs, args.seed)
+    obs_dim, n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+
+    # Algorithm 1, line 1: initialise the learner policy, the buffer B, the classifier and the reward function
+    agent = Agent(obs_dim, n_actions, args.hidden_sizes).to(device)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    rb = RolloutFIFO(args.buffer_size, obs_dim, n_actions, device)
+    classifier = Classifier(obs_dim, n_actions, args.irl_hidden_sizes).to(device)
+    reward_net = RewardNet(obs_dim, n_actions, args.irl_hidden_sizes).to(device)
+    classifier_optimizer = torch.optim.Adam(classifier.parameters(), lr=args.classifier_lr)
+    reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
+
+    expert = {k: torch.as_tensor(demos[k], dtype=torch.float32, device=device) for k in ("obs", "next_obs", "terminations")}
+    expert["actions"] = one_hot(torch.as_tensor(demos["actions"], device=device), n_actions)
+    if args.ignore_terminations:
+        expert["terminations"].zero_()
+    num_expert = len(expert["obs"])
+
+    def checkpoint(step: int) -> dict:
+        """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
+        nets = dict(agent=agent, classifier=classifier, reward_net=reward_net)
+        return {**{k: copy.deepcopy(m.state_dict()) for k, m in nets.items()}, "global_step": step, "args": asdict(args)}
+
+    # Evaluation starts: the demonstrations' reset seeds (so that ILE compares the same starts), then fresh ones.
+    demo_seeds = [int(s) for s in demos["episode_seeds"]]
+    final_seeds = demo_seeds[: args.final_eval_episodes]
+    final_seeds += list(range(max(demo_seeds) + 1, max(demo_seeds) + 1 + args.final_eval_episodes - len(final_seeds)))
+    eval_seeds = final_seeds[: args.eval_episodes]
+    expert_returns = demos["episode_returns"].astype(np.float64)
+
+    def ile(returns: np.ndarray) -> float:
+        """Inverse Learning Error ||V^piE - V^piL||_2 over the starts shared with the demonstrations."""
+        n = min(len(returns), len(expert_returns))
+        return float(np.linalg.norm(expert_returns[:n] - returns[:n]))
+
+    shape = (args.num_steps, args.num_envs)
+    rollout = {
+        k: torch.zeros(shape, device=device)
+        for k in ("actions", "logp", "values", "true_rewards", "terminations", "truncations")
+    }
+    rollout["obs"] = torch.zeros(*shape, obs_dim, device=device)
+    rollout["next_obs"] = torch.zeros(*shape, obs_dim, device=device)
+
+    best_return, best = -math.inf, checkpoint(0)
+    next_eval = args.eval_freq
+    obs = torch.as_tensor(envs.reset(seed=args.seed)[0], dtype=torch.float32, device=device)
+    start_time = time.time()
+    global_step = 0
+    while global_step + batch_size <= args.total_timesteps:  # Algorithm 1, line 2: for each iteration
+        # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi ...
+        for t in range(args.num_steps):
+            with torch.no_grad():
+                dist = agent.dist(obs)
+                action = dist.sample()
+                rollout["logp"][t], rollout["values"][t] = dist.log_prob(action), agent.value(obs)
+            next_obs, true_reward, terminated, truncated, info = envs.step(action.cpu().numpy())
+            real_next_obs = next_obs.copy()  # s' of each step: on an episode's end, its real last observation
+            ended = np.flatnonzero(terminated | truncated)
+            if len(ended):
+                real_next_obs[ended] = np.stack(info["final_obs"][ended])
+            rollout["obs"][t], rollout["actions"][t] = obs, action
+            rollout["next_obs"][t] = torch.as_tensor(real_next_obs, dtype=torch.float32, device=device)
+            rollout["true_rewards"][t] = torch.as_tensor(true_reward, dtype=torch.float32, device=device)
+            rollout["terminations"][t] = torch.as_tensor(terminated & (not args.ignore_terminations), device=device)
+            rollout["truncations"][t] = torch.as_tensor(truncated | (terminated & args.ignore_terminations), device=device)
+            obs = torch.as_tensor(next_obs, dtype=torch.float32, device=device)
+            global_step += args.num_envs
+            for i in np.flatnonzero(info.get("_episode", [])):
+                writer.add_scalar("charts/episodic_return", float(info["episode"]["r"][i]), global_step)
+                writer.add_scalar("charts/episodic_length", int(info["episode"]["l"][i]), global_step)
+        rollout["actions_onehot"] = one_hot(rollout["actions"], n_actions)
+        flat = {k: v.reshape(batch_size, *v.shape[2:]) for k, v in rollout.items()}
+        # ... and add them to B
+        rb.add(flat["obs"], flat["actions_onehot"], flat["true_rewards"], flat["next_obs"], flat["terminations"])
+
+        for _ in range(args.irl_updates):
+            # Algorithm 1, line 5: a random minibatch of learner pairs from B
+            l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
+            # Algorithm 1, line 6: a random minibatch of expert pairs
+            idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
+            expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
+            # Algorithm 1, lines 7-8: a classifier step and a reward step
+            irl_info = irl_update(
+                classifier,
+                reward_net,
+                classifier_optimizer,
+                reward_optimizer,
+                agent.value,
+                expert_batch,
+                (l_obs, l_actions, l_next_obs, l_terminations),
+                args,
+            )
+
+        # Algorithm 1, line 9: update pi_psi by PPO on the learned reward, recomputed from the updated R_phi
+        with torch.no_grad():
+            rollout["next_values"] = agent.value(rollout["next_obs"])
+            advantages, returns = ppo_advantages(reward_net, rollout, args)
+        b_adv, b_ret = advantages.reshape(-1), returns.reshape(-1)
+        for _ in range(args.update_epochs):
+            perm = torch.randperm(batch_size, device=device)
+            for start in range(0, batch_size, args.minibatch_size):
+                mb = perm[start : start + args.minibatch_size]
+                loss, ppo_info = ppo_loss(
+                    agent, flat["obs"][mb], flat["actions"][mb], flat["logp"][mb], b_adv[mb], b_ret[mb], args
+                )
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                optimizer.step()
+
+        # once an iteration: the last updates' figures
+        metrics = {k: float(v) for k, v in {**irl_info, **ppo_info}.items() if k != "learner_mu"}
+        metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"], l_true_rewards)
+        metrics["charts/SPS"] = global_step / (time.time() - start_time)
+        for key, val in metrics.items():
+            writer.add_scalar(key, val, global_step)
+
+        if global_step >= next_eval or global_step + batch_size > args.total_timesteps:
+            next_eval += args.eval_freq
+            eval_returns = evaluate(agent, args.env_id, eval_seeds, device)
+            writer.add_scalar("eval/return_mean", eval_returns.mean(), global_step)
+            writer.add_scalar("eval/return_std", eval_returns.std(), global_step)
+            writer.add_scalar("eval/ile", ile(eval_returns), global_step)
+            print(
+                f"step {global_step:>8d}  eval return {eval_returns.mean():9.2f} +- {eval_returns.std():7.2f}  "
+                f"SPS {metrics['charts/SPS']:5.0f}  classifier acc E/L {metrics['irl/expert_accuracy']:.2f}/"
+                f"{metrics['irl/learner_accuracy']:.2f}  reward-true corr {metrics['irl/reward_true_corr']:+.2f}",
+                flush=True,
+            )
+            if eval_returns.mean() > best_return:  # the paper keeps each seed's best-return model
+                best_return, best = float(eval_returns.mean()), checkpoint(global_step)
+                torch.save(best, os.path.join(run_dir, "best.pt"))
+    sps = global_step / (time.time() - start_time)
+    if args.save_model:
+        final = checkpoint(global_step)
+        final.update(
+            optimizer=optimizer.state_dict(),
+            classifier_optimizer=classifier_optimizer.state_dict(),
+            reward_optimizer=reward_optimizer.state_dict(),
+        )
+        torch.save(final, os.path.join(run_dir, "final.pt"))
+
+    # Final evaluation of the best checkpoint (paper, Sec. 5): 50 episodes from the demonstrations' starts
+    agent.load_state_dict(best["agent"])
+    video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
+    returns = evaluate(agent, args.env_id, final_seeds, device, video_folder)
+    random_returns = random_policy_returns(args.env_id, final_seeds)
+    expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())
+    summary = {
+        "env_id": args.env_id,
+        "seed": args.seed,
+        "total_timesteps": global_step,
+        "eval_return_mean": float(returns.mean()),
+        "eval_return_std": float(returns.std()),
+        "best_eval_return": best_return,
+        "best_step": best["global_step"],
+        "expert_return_mean": expert_mean,
+        "expert_return_std": float(expert_returns.std()),
+        "random_return_mean": random_mean,
+        "normalized_score": (float(returns.mean()) - random_mean) / (expert_mean - random_mean),
+        "ile": ile(returns),
+        "ile_episodes": min(len(returns), len(expert_returns)),
+        "final_eval_episodes": len(returns),
+        "sps": sps,
+        "wall_time_s": time.time() - start_time,
+        "args": asdict(args),
+    }
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    writer.close()
+    envs.close()
+    env.close()
+    print(f"run folder: {run_dir}")
+    for key, val in summary.items():
+        if key != "args":
+            print(f"{key}: {val}")
