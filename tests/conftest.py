@@ -36,3 +36,20 @@ def tiny_demos(tmp_path_factory) -> str:
         cwd=str(out),
     )
     return path
+
+
+DISCRETE_ENV = "LunarLander-v3"
+
+
+@pytest.fixture(scope="session")
+def tiny_discrete_demos(tmp_path_factory) -> str:
+    """A LunarLander PPO expert trained for one small rollout, and 2 demonstration episodes of it."""
+    out = tmp_path_factory.mktemp("experts_discrete")
+    path = str(out / f"{DISCRETE_ENV}.npz")
+    run_script(
+        "collect_experts.py",
+        *("--env-id", DISCRETE_ENV, "--algo", "ppo", "--total-timesteps", "1024", "--num-envs", "2", "--num-steps", "512"),
+        *("--update-epochs", "1", "--eval-freq", "1024", "--eval-episodes", "1", "--num-episodes", "2", "--output", path),
+        cwd=str(out),
+    )
+    return path
