@@ -296,7 +296,7 @@ class ReplayBuffer:
         self.ptr, self.size = state["ptr"], n
 
 
-def expert_checkpoint(policy: nn.Module, args: Args, env: gym.Env, global_step: int) -> dict:
+def expert_checkpoint(policy: nn.Module, args: Args, env: gym.Env, global_step: int, wall_time_s: float) -> dict:
     """Everything needed to run the expert, in types that `torch.load(..., weights_only=True)` accepts."""
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     ckpt = {
@@ -307,6 +307,7 @@ def expert_checkpoint(policy: nn.Module, args: Args, env: gym.Env, global_step: 
         "hidden_sizes": list(args.hidden_sizes),
         "actor": {k: v.cpu() for k, v in policy.state_dict().items()},
         "training_steps": global_step,
+        "wall_time_s": wall_time_s,  # of training up to this checkpoint, resumed runs' earlier parts included
     }
     if not discrete:
         ckpt.update(action_low=env.action_space.low.tolist(), action_high=env.action_space.high.tolist())
@@ -377,7 +378,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
     online = list(actor.parameters()) + list(qf.parameters())
     targets = list(actor_target.parameters()) + list(qf_target.parameters())
 
-    start_step, best_return = 0, -math.inf  # best mean return of the deterministic policy at an evaluation
+    start_step, best_return, time_before = 0, -math.inf, 0.0  # best: of the deterministic policy at an evaluation
     resume_path = os.path.join(run_dir, "resume.pt")
     best_path = os.path.join(run_dir, "expert.pt")
     if os.path.exists(resume_path):
@@ -387,7 +388,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
         actor_optimizer.load_state_dict(state["actor_optimizer"])
         qf_optimizer.load_state_dict(state["qf_optimizer"])
         rb.load_state_dict(state["buffer"])
-        start_step, best_return = state["global_step"], state["best_return"]
+        start_step, best_return, time_before = state["global_step"], state["best_return"], state["wall_time_s"]
         print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
 
     action_low, action_high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
@@ -456,7 +457,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
             writer.add_scalar("eval/return_std", returns.std(), step)
             if returns.mean() > best_return:
                 best_return = float(returns.mean())
-                torch.save(expert_checkpoint(actor, args, env, step), best_path)
+                torch.save(expert_checkpoint(actor, args, env, step, time_before + time.time() - start_time), best_path)
         if step % args.checkpoint_freq == 0 or step == args.total_timesteps:
             state = {
                 "actor": actor.state_dict(),
@@ -468,6 +469,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
                 "buffer": rb.state_dict(),
                 "global_step": step,
                 "best_return": best_return,
+                "wall_time_s": time_before + time.time() - start_time,
             }
             torch.save(state, resume_path + ".tmp")
             os.replace(resume_path + ".tmp", resume_path)  # atomic: a kill mid-write keeps the last checkpoint
@@ -505,13 +507,13 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
     low = torch.as_tensor(single_env.action_space.low, device=device) if not discrete else None
     high = torch.as_tensor(single_env.action_space.high, device=device) if not discrete else None
 
-    start_step, best_return = 0, -math.inf
+    start_step, best_return, time_before = 0, -math.inf, 0.0
     resume_path, best_path = os.path.join(run_dir, "resume.pt"), os.path.join(run_dir, "expert.pt")
     if os.path.exists(resume_path):
         state = torch.load(resume_path, map_location=device, weights_only=True)
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
-        start_step, best_return = state["global_step"], state["best_return"]
+        start_step, best_return, time_before = state["global_step"], state["best_return"], state["wall_time_s"]
         print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
 
     n, t_steps = args.num_envs, args.num_steps
@@ -608,7 +610,8 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
             writer.add_scalar("eval/return_std", eval_returns.std(), global_step)
             if eval_returns.mean() > best_return:
                 best_return = float(eval_returns.mean())
-                torch.save(expert_checkpoint(agent, args, single_env, global_step), best_path)
+                wall = time_before + time.time() - start_time
+                torch.save(expert_checkpoint(agent, args, single_env, global_step, wall), best_path)
         if global_step >= next_ckpt or global_step >= args.total_timesteps:
             next_ckpt += args.checkpoint_freq
             state = {
@@ -616,6 +619,7 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
                 "optimizer": optimizer.state_dict(),
                 "global_step": global_step,
                 "best_return": best_return,
+                "wall_time_s": time_before + time.time() - start_time,
             }
             torch.save(state, resume_path + ".tmp")
             os.replace(resume_path + ".tmp", resume_path)
@@ -715,6 +719,7 @@ if __name__ == "__main__":
         "env_id": args.env_id,
         "algo": ckpt["algo"],
         "training_steps": ckpt["training_steps"],
+        "training_wall_time_s": ckpt["wall_time_s"],
         "num_episodes": args.num_episodes,
         "deterministic": True,
         "checkpoint": os.path.basename(ckpt_out),
