@@ -1,0 +1,104 @@
+"""Benchmark (not a test): VLB-IRL learning runs from the shipped demonstrations, printed as one markdown table.
+
+    python benchmark/run.py --script vlbirl_td3.py --envs InvertedPendulum-v4 Hopper-v4 --steps 30000 100000
+    python benchmark/run.py --script vlbirl_ppo.py --envs LunarLander-v3 --steps 300000 --demos optimal noisy
+
+Each run writes its runs/ folder and summary.json (under --runs-dir); a run whose summary already exists there for
+the same script, env, demos, seed, budget and extra flags is read instead of run again, so a stopped benchmark resumes.
+"""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import tyro
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@dataclass
+class Args:
+    script: str = "vlbirl_td3.py"
+    """the VLB-IRL script"""
+    envs: list[str] = field(default_factory=lambda: ["InvertedPendulum-v4", "Hopper-v4"])
+    """environments, learned from experts/{env}.npz (optimal) or experts/{env}-noisy.npz (noisy)"""
+    steps: list[int] = field(default_factory=lambda: [30_000, 100_000])
+    """env steps of each environment's runs (one number per env)"""
+    demos: list[Literal["optimal", "noisy"]] = field(default_factory=lambda: ["optimal"])
+    """which demonstrations"""
+    seeds: list[int] = field(default_factory=lambda: [1])
+    """seeds"""
+    runs_dir: str = "runs/benchmark"
+    """where the runs' folders go"""
+    extra: str = ""
+    """extra flags for the script, e.g. "--optimality reward" """
+
+
+def find_summary(runs_dir: str, tag: str) -> dict | None:
+    for path in glob.glob(os.path.join(ROOT, runs_dir, "*", "summary.json")):
+        with open(path) as f:
+            s = json.load(f)
+        if s.get("benchmark_tag") == tag:
+            return s
+    return None
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    if len(args.steps) != len(args.envs):
+        sys.exit("error: --steps needs one number per --envs")
+    rows = []
+    for env_id, steps in zip(args.envs, args.steps, strict=True):
+        for kind in args.demos:
+            demos = f"experts/{env_id}{'-noisy' if kind == 'noisy' else ''}.npz"
+            for seed in args.seeds:
+                tag = f"{args.script}|{env_id}|{kind}|{seed}|{steps}|{args.extra}"
+                summary = find_summary(args.runs_dir, tag)
+                if summary is None:
+                    cmd = [
+                        sys.executable,
+                        args.script,
+                        "--env-id",
+                        env_id,
+                        "--expert-data",
+                        demos,
+                        "--seed",
+                        str(seed),
+                        "--total-timesteps",
+                        str(steps),
+                        "--exp-name",
+                        f"bench_{kind}",
+                        "--runs-dir",
+                        args.runs_dir,
+                        *args.extra.split(),
+                    ]
+                    print("$", " ".join(cmd), flush=True)
+                    start = time.time()
+                    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
+                    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+                    if proc.returncode != 0:
+                        sys.exit(f"failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+                    run_dir = next(line for line in proc.stdout.splitlines() if line.startswith("run folder: "))[12:]
+                    path = os.path.join(ROOT, run_dir, "summary.json")
+                    with open(path) as f:
+                        summary = json.load(f)
+                    summary.update(benchmark_tag=tag, benchmark_wall_min=(time.time() - start) / 60)
+                    with open(path, "w") as f:
+                        json.dump(summary, f, indent=2)
+                rows.append((kind, summary))
+
+    print(f"\n`{args.script}` {args.extra}\n")
+    print("| env | demos | seed | steps | return (final eval) | best eval | expert | random | normalized | ILE | SPS | wall |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for kind, s in rows:
+        print(
+            f"| {s['env_id']} | {kind} | {s['seed']} | {s['total_timesteps']:,} | {s['eval_return_mean']:.1f} +- "
+            f"{s['eval_return_std']:.1f} ({s['final_eval_episodes']} ep.) | {s['best_eval_return']:.1f} | "
+            f"{s['expert_return_mean']:.1f} | {s['random_return_mean']:.1f} | {s['normalized_score']:.3f} | "
+            f"{s['ile']:.1f} | {s['sps']:.0f} | {s['benchmark_wall_min']:.1f} min |"
+        )
