@@ -69,8 +69,9 @@ class Args:
     """lambda: weight of the Var(r) penalty of Eq. objective"""
     ignore_terminations: bool = False
     """bootstrap through env terminations in PPO and in q (not in the paper; README, "Termination bias")"""
-    mean_coef: float = 0.0
-    """weight of an E[mu^2] penalty that pins the reward's free constant (not in the paper; README, "Reward drift")"""
+    mean_coef: float = 0.1
+    """weight of an E[mu^2] penalty that pins the reward's free constant: our addition, 0 is the paper's objective
+    (README, "Reward drift")"""
     policy_reward: Literal["mean", "sample"] = "mean"
     """the reward PPO learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
     irl_hidden_sizes: tuple[int, ...] = (16, 16)

@@ -193,3 +193,42 @@ def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone():
     assert last["irl/reward_mean_expert"] > last["irl/reward_mean_learner"]  # the expert's pairs earn more
     for before, after in zip(learner_before, [*actor.parameters(), *qf.parameters()], strict=True):
         assert torch.equal(before, after)
+
+
+def test_mean_penalty_adds_its_closed_form():
+    classifier, reward_net, _, _ = nets()
+    obs, act, _ = batch()
+    zeros = torch.zeros(len(obs))
+    with torch.no_grad():
+        p_logits = classifier(obs, act)
+    torch.manual_seed(3)
+    plain, _ = v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", mean_coef=0.0)
+    torch.manual_seed(3)
+    pinned, _ = v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", mean_coef=0.5)
+    mu = reward_net(obs, act)[0]
+    torch.testing.assert_close(pinned - plain, 0.5 * mu.pow(2).mean())
+
+
+def drift(mean_coef: float) -> float:
+    """Learner pairs that the classifier rejects (p = 0.05) and a value that catches up with the reward, as the
+    learner's critic does: V = r / (1 - gamma) for a constant reward. Returns the mean reward after 300 updates."""
+    _, reward_net, _, _ = nets()
+    opt = torch.optim.Adam(reward_net.parameters(), lr=1e-2)
+    obs, act, _ = batch(256)
+    p_logits = torch.full((256,), math.log(0.05 / 0.95))
+    zeros, gamma = torch.zeros(256), 0.9
+    for _ in range(300):
+        with torch.no_grad():
+            val = reward_net(obs, act)[0] / (1 - gamma)  # the critic, caught up
+        loss, _ = v.reward_loss(reward_net, obs, act, p_logits, val, val, zeros, gamma, 0.0, "advantage", mean_coef)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        return reward_net(obs, act)[0].mean().item()
+
+
+def test_mean_penalty_stops_the_reward_drift():
+    free, pinned = drift(0.0), drift(0.1)
+    assert free < -100.0  # with V detached, the reward runs away on pairs that q cannot match
+    assert -5.0 < pinned < 0.0  # the KL's constant push balances the penalty's 2 * mean_coef * mu

@@ -209,3 +209,13 @@ def test_discrete_env_points_to_ppo(tiny_demos):
 
 def test_too_many_expert_episodes(tiny_demos):
     assert "holds 3 episodes" in bad("--env-id", TINY_ENV, "--expert-data", tiny_demos, "--num-expert-episodes", "9")
+
+
+def test_capture_video_without_moviepy_says_how_to_install(tiny_demos):
+    try:
+        import moviepy  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("moviepy is installed: there is no error to show")
+    assert "pip install moviepy" in bad("--env-id", TINY_ENV, "--expert-data", tiny_demos, "--capture-video")
