@@ -453,40 +453,36 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
 
 
 @torch.no_grad()
-def evaluate(agent: Agent, env_id: str, seeds: list[int], device: torch.device, video_folder: str | None = None):
-    """True undiscounted return of the deterministic (argmax) policy, one episode from each reset seed."""
+def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None = None) -> np.ndarray:
+    """True undiscounted return of one episode from each reset seed (the action space seeded by it too), with the
+    actions act(obs, env); with a video folder, the first episode is recorded."""
     env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
     if video_folder:
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
     returns = []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
         done, ret = False, 0.0
         while not done:
-            action = int(agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device)))
-            obs, reward, terminated, truncated, _ = env.step(action)
+            obs, reward, terminated, truncated, _ = env.step(act(obs, env))
             ret += float(reward)
             done = terminated or truncated
         returns.append(ret)
     env.close()
     return np.array(returns)
+
+
+def evaluate(agent: Agent, env_id: str, seeds: list[int], device: torch.device, video_folder: str | None = None):
+    """True return of the deterministic (argmax) policy, one episode from each reset seed."""
+    return episode_returns(
+        env_id, seeds, lambda obs, env: int(agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device))), video_folder
+    )
 
 
 def random_policy_returns(env_id: str, seeds: list[int]) -> np.ndarray:
     """True return of uniformly random actions from the same starts: the 0 of the normalized score."""
-    env = gym.make(env_id)
-    returns = []
-    for seed in seeds:
-        env.reset(seed=seed)
-        env.action_space.seed(seed)
-        done, ret = False, 0.0
-        while not done:
-            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
-            ret += float(reward)
-            done = terminated or truncated
-        returns.append(ret)
-    env.close()
-    return np.array(returns)
+    return episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample())
 
 
 def new_run_dir(args: Args) -> tuple[str, str]:
