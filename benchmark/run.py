@@ -2,6 +2,7 @@
 
     python benchmark/run.py --script vlbirl_td3.py --envs InvertedPendulum-v4 Hopper-v4 --steps 30000 100000
     python benchmark/run.py --script vlbirl_ppo.py --envs LunarLander-v3 --steps 300000 --demos optimal noisy
+    python benchmark/run.py --script vlbirl_ppo.py --envs LunarLander-v3 --steps 300000 --extra="--mean-coef 0"
 
 Each run writes its runs/ folder and summary.json (under --runs-dir); a run whose summary already exists there for
 the same script, env, demos, seed, budget and extra flags is read instead of run again, so a stopped benchmark resumes.
@@ -36,7 +37,7 @@ class Args:
     runs_dir: str = "runs/benchmark"
     """where the runs' folders go"""
     extra: str = ""
-    """extra flags for the script, e.g. "--optimality reward" """
+    """extra flags for the script, given with an equals sign: --extra="--mean-coef 0" """
 
 
 def find_summary(runs_dir: str, tag: str) -> dict | None:

@@ -2,6 +2,9 @@
 same learner without IRL (collect_experts.py) on the same env, network sizes and budget, in the same run.
 
     python benchmark/sps.py                 # TD3 on Hopper-v4 and PPO on LunarLander-v3
+
+Each VLB-IRL run learns from the one-episode demonstrations that the plain run before it just recorded: only the
+speed is measured here, not what is learned.
 """
 
 import json
@@ -85,7 +88,8 @@ if __name__ == "__main__":
             ],
             ROOT,
         )
-        irl = run(["vlbirl_td3.py", *common, "--final-eval-episodes", "1", "--runs-dir", runs], ROOT)
+        demos = ["--expert-data", os.path.join(tmp, "td3.npz")]  # the plain run's own expert, one episode
+        irl = run(["vlbirl_td3.py", *common, *demos, "--final-eval-episodes", "1", "--runs-dir", runs], ROOT)
         rows.append(("TD3", args.td3_env, args.td3_steps, float(re.search(r"at SPS (\d+)", plain).group(1)), irl_sps(irl)))
         # PPO: vlbirl_ppo.py's learner settings in both (8 envs x 256 steps, 10 epochs, minibatch 100, [64, 64])
         steps = str(args.ppo_steps)
@@ -125,7 +129,8 @@ if __name__ == "__main__":
             ],
             ROOT,
         )
-        irl = run(["vlbirl_ppo.py", *common, "--final-eval-episodes", "1", "--runs-dir", runs], ROOT)
+        demos = ["--expert-data", os.path.join(tmp, "ppo.npz")]
+        irl = run(["vlbirl_ppo.py", *common, *demos, "--final-eval-episodes", "1", "--runs-dir", runs], ROOT)
         rows.append(("PPO", args.ppo_env, args.ppo_steps, float(re.search(r"at SPS (\d+)", plain).group(1)), irl_sps(irl)))
 
     print("\n| learner | env | steps | plain SPS (collect_experts.py) | VLB-IRL SPS | ratio |")
