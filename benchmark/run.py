@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
 import tyro
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -103,3 +104,13 @@ if __name__ == "__main__":
             f"{s['expert_return_mean']:.1f} | {s['random_return_mean']:.1f} | {s['normalized_score']:.3f} | "
             f"{s['ile']:.1f} | {s['sps']:.0f} | {s['benchmark_wall_min']:.1f} min |"
         )
+
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for kind, s in rows:
+        groups.setdefault((s["env_id"], kind), []).append(s)
+    print("\n| env | demos | seeds | return, mean +- std over seeds | normalized score, mean +- std |")
+    print("| --- | --- | --- | --- | --- |")
+    for (env_id, kind), runs in groups.items():
+        ret, norm = np.array([r["eval_return_mean"] for r in runs]), np.array([r["normalized_score"] for r in runs])
+        stats = f"{ret.mean():.1f} +- {ret.std():.1f} | {norm.mean():.3f} +- {norm.std():.3f}"
+        print(f"| {env_id} | {kind} | {len(runs)} | {stats} |")
