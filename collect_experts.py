@@ -90,7 +90,7 @@ class Args:
     buffer_size: int = 1_000_000
     """replay buffer capacity"""
     exploration_noise: float = 0.1
-    """std of the Gaussian exploration noise, as a fraction of the action range"""
+    """std of the Gaussian exploration noise, in units of half the action range"""
     policy_noise: float = 0.2
     """std of the target policy smoothing noise"""
     noise_clip: float = 0.5

@@ -104,7 +104,7 @@ class Args:
     buffer_size: int | None = None
     """replay buffer B capacity (default: the paper's, 2M Hopper, 200k others)"""
     exploration_noise: float = 0.2
-    """std of the Gaussian exploration noise, as a fraction of the action range (paper: N(0, 0.2))"""
+    """std of the Gaussian exploration noise, in units of half the action range (paper: N(0, 0.2) on actions in [-1, 1])"""
     policy_noise: float = 0.2
     """std of the target policy smoothing noise"""
     noise_clip: float = 0.5
