@@ -296,7 +296,9 @@ class ReplayBuffer:
         self.ptr, self.size = state["ptr"], n
 
 
-def expert_checkpoint(policy: nn.Module, args: Args, env: gym.Env, global_step: int, wall_time_s: float) -> dict:
+def expert_checkpoint(
+    policy: nn.Module, args: Args, env: gym.Env, global_step: int, wall_time_s: float, eval_return: float
+) -> dict:
     """Everything needed to run the expert, in types that `torch.load(..., weights_only=True)` accepts."""
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     ckpt = {
@@ -308,6 +310,7 @@ def expert_checkpoint(policy: nn.Module, args: Args, env: gym.Env, global_step: 
         "actor": {k: v.cpu() for k, v in policy.state_dict().items()},
         "training_steps": global_step,
         "wall_time_s": wall_time_s,  # of training up to this checkpoint, resumed runs' earlier parts included
+        "eval_return": eval_return,  # the mean return of the evaluation that made it the best
     }
     if not discrete:
         ckpt.update(action_low=env.action_space.low.tolist(), action_high=env.action_space.high.tolist())
@@ -332,6 +335,13 @@ def load_expert(path: str) -> tuple[nn.Module, dict]:
     except Exception as e:  # a corrupt file or another program's checkpoint
         sys.exit(f"error: {path} is not an expert checkpoint of collect_experts.py ({type(e).__name__}: {e})")
     return policy.eval(), ckpt
+
+
+def best_so_far(best_path: str, resumed_best: float) -> float:
+    """On resume: the best evaluation so far, which the saved best checkpoint may hold if it came after resume.pt."""
+    if not os.path.exists(best_path):
+        return resumed_best
+    return max(resumed_best, torch.load(best_path, map_location="cpu", weights_only=True)["eval_return"])
 
 
 def env_action(policy: nn.Module, obs: np.ndarray, env: gym.Env, device: torch.device):
@@ -388,7 +398,8 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
         actor_optimizer.load_state_dict(state["actor_optimizer"])
         qf_optimizer.load_state_dict(state["qf_optimizer"])
         rb.load_state_dict(state["buffer"])
-        start_step, best_return, time_before = state["global_step"], state["best_return"], state["wall_time_s"]
+        start_step, time_before = state["global_step"], state["wall_time_s"]
+        best_return = best_so_far(best_path, state["best_return"])
         print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
 
     action_low, action_high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
@@ -457,7 +468,8 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
             writer.add_scalar("eval/return_std", returns.std(), step)
             if returns.mean() > best_return:
                 best_return = float(returns.mean())
-                torch.save(expert_checkpoint(actor, args, env, step, time_before + time.time() - start_time), best_path)
+                wall = time_before + time.time() - start_time
+                torch.save(expert_checkpoint(actor, args, env, step, wall, best_return), best_path)
         if step % args.checkpoint_freq == 0 or step == args.total_timesteps:
             state = {
                 "actor": actor.state_dict(),
@@ -513,7 +525,8 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
         state = torch.load(resume_path, map_location=device, weights_only=True)
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
-        start_step, best_return, time_before = state["global_step"], state["best_return"], state["wall_time_s"]
+        start_step, time_before = state["global_step"], state["wall_time_s"]
+        best_return = best_so_far(best_path, state["best_return"])
         print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
 
     n, t_steps = args.num_envs, args.num_steps
@@ -611,7 +624,7 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
             if eval_returns.mean() > best_return:
                 best_return = float(eval_returns.mean())
                 wall = time_before + time.time() - start_time
-                torch.save(expert_checkpoint(agent, args, single_env, global_step, wall), best_path)
+                torch.save(expert_checkpoint(agent, args, single_env, global_step, wall, best_return), best_path)
         if global_step >= next_ckpt or global_step >= args.total_timesteps:
             next_ckpt += args.checkpoint_freq
             state = {

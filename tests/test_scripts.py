@@ -101,11 +101,17 @@ def test_collect_resumes_from_its_last_checkpoint(tmp_path):
     first = ("--total-timesteps", "200", "--output", str(tmp_path / "a.npz"))
     run_script("collect_experts.py", *common, *first, cwd=str(tmp_path))
     (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
+    # a best checkpoint newer than resume.pt (as when a run is killed between the two) must not be replaced by a worse
+    best_path = os.path.join(run_dir, "expert.pt")
+    best = torch.load(best_path, weights_only=True)
+    best["eval_return"] = 1e9
+    torch.save(best, best_path)
     proc = run_script(
         "collect_experts.py", *common, "--total-timesteps", "400", "--resume", run_dir, "--output", str(tmp_path / "b.npz")
     )
-    assert "resumed" in proc.stdout and "at step 200" in proc.stdout
+    assert "resumed" in proc.stdout and "at step 200 (best evaluation so far 1000000000.0)" in proc.stdout
     assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 400
+    assert torch.load(best_path, weights_only=True)["training_steps"] == 200
 
 
 # ----- vlbirl_td3.py -----
