@@ -612,7 +612,10 @@ if __name__ == "__main__":
                 writer.add_scalar("charts/episodic_return", float(info["episode"]["r"][i]), global_step)
                 writer.add_scalar("charts/episodic_length", int(info["episode"]["l"][i]), global_step)
         rollout["actions_onehot"] = one_hot(rollout["actions"], n_actions)
-        flat = {k: v.reshape(batch_size, *v.shape[2:]) for k, v in rollout.items()}
+        flat = {
+            k: rollout[k].reshape(batch_size, *rollout[k].shape[2:])
+            for k in ("obs", "actions", "actions_onehot", "logp", "next_obs", "true_rewards", "terminations")
+        }
         # ... and add them to B
         rb.add(flat["obs"], flat["actions_onehot"], flat["true_rewards"], flat["next_obs"], flat["terminations"])
 
