@@ -66,11 +66,12 @@ class Args:
     """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
     var_coef: float = 0.01
     """lambda: weight of the Var(r) penalty of Eq. objective"""
-    ignore_terminations: bool = False
-    """bootstrap through env terminations in TD3 and in q (not in the paper; README, "Termination bias")"""
+    ignore_terminations: bool = True
+    """bootstrap through env terminations in TD3 and in q, as through a time limit: our addition,
+    --no-ignore-terminations is the paper's (README, "Reward drift and termination bias")"""
     mean_coef: float = 0.1
     """weight of an E[mu^2] penalty that pins the reward's free constant: our addition, 0 is the paper's objective
-    (README, "Reward drift")"""
+    (README, "Reward drift and termination bias")"""
     policy_reward: Literal["mean", "sample"] = "mean"
     """the reward TD3 learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
     irl_hidden_sizes: tuple[int, ...] | None = None
@@ -299,7 +300,7 @@ def reward_loss(
 
     r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
     closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
-    `mean_coef` > 0 adds mean_coef * E[mu^2], which is not in the paper (see the README, "Reward drift")."""
+    `mean_coef` > 0 adds mean_coef * E[mu^2], which is not in the paper (README, "Reward drift and termination bias")."""
     r, mu, sigma = reward_net.sample(obs, actions)
     q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
     kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()

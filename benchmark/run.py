@@ -4,17 +4,19 @@
     python benchmark/run.py --script vlbirl_ppo.py --envs LunarLander-v3 --steps 300000 --demos optimal noisy
     python benchmark/run.py --script vlbirl_ppo.py --envs LunarLander-v3 --steps 300000 --extra="--mean-coef 0"
 
-Each run writes its runs/ folder and summary.json (under --runs-dir); a run whose summary already exists there for
-the same script, env, demos, seed, budget and extra flags is read instead of run again, so a stopped benchmark resumes.
+Each run writes its runs/ folder and summary.json (under --runs-dir). A run whose summary already exists there with
+the same effective arguments (the script's defaults with the given flags, as its summary.json records them) is read
+instead of run again: a stopped benchmark resumes, and a change of a default is never mistaken for the old one.
 """
 
 import glob
+import importlib
 import json
 import os
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -41,11 +43,24 @@ class Args:
     """extra flags for the script, given with an equals sign: --extra="--mean-coef 0" """
 
 
-def find_summary(runs_dir: str, tag: str) -> dict | None:
-    for path in glob.glob(os.path.join(ROOT, runs_dir, "*", "summary.json")):
+IGNORED = ("exp_name", "runs_dir")  # where a run is written, not what it computes
+
+
+def effective_args(script: str, flags: list[str]) -> dict:
+    """The arguments the script will run with: its Args defaults (and per-env defaults) with these flags."""
+    sys.path.insert(0, ROOT)
+    module = importlib.import_module(os.path.splitext(script)[0])
+    args = tyro.cli(module.Args, args=flags)
+    if hasattr(module, "resolve_defaults"):
+        args = module.resolve_defaults(args)
+    return {k: v for k, v in json.loads(json.dumps(asdict(args))).items() if k not in IGNORED}
+
+
+def find_summary(runs_dir: str, wanted: dict) -> dict | None:
+    for path in sorted(glob.glob(os.path.join(ROOT, runs_dir, "*", "summary.json"))):
         with open(path) as f:
             s = json.load(f)
-        if s.get("benchmark_tag") == tag:
+        if {k: v for k, v in s["args"].items() if k not in IGNORED} == wanted:
             return s
     return None
 
@@ -59,26 +74,11 @@ if __name__ == "__main__":
         for kind in args.demos:
             demos = f"experts/{env_id}{'-noisy' if kind == 'noisy' else ''}.npz"
             for seed in args.seeds:
-                tag = f"{args.script}|{env_id}|{kind}|{seed}|{steps}|{args.extra}"
-                summary = find_summary(args.runs_dir, tag)
+                flags = ["--env-id", env_id, "--expert-data", demos, "--seed", str(seed), "--total-timesteps", str(steps)]
+                flags += args.extra.split()
+                summary = find_summary(args.runs_dir, effective_args(args.script, flags))
                 if summary is None:
-                    cmd = [
-                        sys.executable,
-                        args.script,
-                        "--env-id",
-                        env_id,
-                        "--expert-data",
-                        demos,
-                        "--seed",
-                        str(seed),
-                        "--total-timesteps",
-                        str(steps),
-                        "--exp-name",
-                        f"bench_{kind}",
-                        "--runs-dir",
-                        args.runs_dir,
-                        *args.extra.split(),
-                    ]
+                    cmd = [sys.executable, args.script, *flags, "--exp-name", f"bench_{kind}", "--runs-dir", args.runs_dir]
                     print("$", " ".join(cmd), flush=True)
                     start = time.time()
                     env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
@@ -89,7 +89,7 @@ if __name__ == "__main__":
                     path = os.path.join(ROOT, run_dir, "summary.json")
                     with open(path) as f:
                         summary = json.load(f)
-                    summary.update(benchmark_tag=tag, benchmark_wall_min=(time.time() - start) / 60)
+                    summary["benchmark_wall_min"] = (time.time() - start) / 60
                     with open(path, "w") as f:
                         json.dump(summary, f, indent=2)
                 rows.append((kind, summary))
