@@ -67,9 +67,9 @@ class Args:
     """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
     var_coef: float = 0.01
     """lambda: weight of the Var(r) penalty of Eq. objective"""
-    ignore_terminations: bool = True
-    """bootstrap through env terminations in PPO and in q, as through a time limit: our addition,
-    --no-ignore-terminations is the paper's (README, "Reward drift and termination bias")"""
+    ignore_terminations: bool = False
+    """bootstrap through env terminations in PPO and in q, as through a time limit: our addition, off (the
+    paper's) by default (README, "Reward drift and termination bias")"""
     mean_coef: float = 0.1
     """weight of an E[mu^2] penalty that pins the reward's free constant: our addition, 0 is the paper's objective
     (README, "Reward drift and termination bias")"""

@@ -161,10 +161,10 @@ def test_vlbirl_td3_end_to_end(tiny_demos, tmp_path):
 
 
 def test_vlbirl_td3_other_readings_run(tiny_demos, tmp_path):
-    flags = ("--optimality", "reward", "--policy-reward", "sample", "--save-model", "--no-ignore-terminations")
+    flags = ("--optimality", "reward", "--policy-reward", "sample", "--save-model", "--ignore-terminations")
     _, summary = irl_run(tmp_path, tiny_demos, *flags)
     assert summary["args"]["optimality"] == "reward" and summary["args"]["policy_reward"] == "sample"
-    assert summary["args"]["ignore_terminations"] is False
+    assert summary["args"]["ignore_terminations"] is True
 
 
 def test_same_seed_same_results(tiny_demos, tmp_path):
