@@ -369,6 +369,45 @@ def evaluate(policy: nn.Module, env_id: str, seeds: list[int], device: torch.dev
     return np.array(returns)
 
 
+def report_progress(step: int, total: int, sps: float, recent_returns: list[float], best_return: float):
+    """One progress line of a long training: steps, SPS, recent return, best evaluation, time left."""
+    recent = f"{np.mean(recent_returns):9.1f}" if recent_returns else "      n/a"
+    print(
+        f"step {step:>9d}/{total}  SPS {sps:5.0f}  recent return {recent}  "
+        f"best eval {best_return:9.1f}  time left {max(0, total - step) / sps / 60:6.1f} min",
+        flush=True,
+    )
+
+
+def evaluate_and_keep_best(
+    policy: nn.Module,
+    args: Args,
+    env: gym.Env,
+    step: int,
+    best_return: float,
+    best_path: str,
+    wall_time_s: float,
+    writer: SummaryWriter,
+    device: torch.device,
+) -> float:
+    """Evaluate the deterministic policy on fresh starts; save it as the best expert if it beats best_return, which
+    is returned updated."""
+    seeds = list(range(args.seed * 100_000 + step, args.seed * 100_000 + step + args.eval_episodes))
+    returns = evaluate(policy, args.env_id, seeds, device)
+    writer.add_scalar("eval/return_mean", returns.mean(), step)
+    writer.add_scalar("eval/return_std", returns.std(), step)
+    if returns.mean() > best_return:
+        best_return = float(returns.mean())
+        torch.save(expert_checkpoint(policy, args, env, step, wall_time_s, best_return), best_path)
+    return best_return
+
+
+def save_atomic(state: dict, path: str):
+    """Write through a temporary file: a kill mid-write leaves the previous checkpoint whole."""
+    torch.save(state, path + ".tmp")
+    os.replace(path + ".tmp", path)
+
+
 def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
     """TD3 (Fujimoto et al., 2018) on the true reward; returns the path of the best expert checkpoint."""
     env = make_env(args.env_id, args.seed)
@@ -453,23 +492,11 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
         if step % args.log_freq == 0:
             sps = args.log_freq / (time.time() - window_time)  # over the last log_freq steps
             window_time = time.time()
-            eta = (args.total_timesteps - step) / sps
-            recent = f"{np.mean(recent_returns):9.1f}" if recent_returns else "      n/a"
-            print(
-                f"step {step:>9d}/{args.total_timesteps}  SPS {sps:5.0f}  recent return {recent}  "
-                f"best eval {best_return:9.1f}  time left {eta / 60:6.1f} min",
-                flush=True,
-            )
+            report_progress(step, args.total_timesteps, sps, recent_returns, best_return)
             writer.add_scalar("charts/SPS", sps, step)
         if step % args.eval_freq == 0 or step == args.total_timesteps:
-            seeds = list(range(args.seed * 100_000 + step, args.seed * 100_000 + step + args.eval_episodes))
-            returns = evaluate(actor, args.env_id, seeds, device)
-            writer.add_scalar("eval/return_mean", returns.mean(), step)
-            writer.add_scalar("eval/return_std", returns.std(), step)
-            if returns.mean() > best_return:
-                best_return = float(returns.mean())
-                wall = time_before + time.time() - start_time
-                torch.save(expert_checkpoint(actor, args, env, step, wall, best_return), best_path)
+            wall = time_before + time.time() - start_time
+            best_return = evaluate_and_keep_best(actor, args, env, step, best_return, best_path, wall, writer, device)
         if step % args.checkpoint_freq == 0 or step == args.total_timesteps:
             state = {
                 "actor": actor.state_dict(),
@@ -483,8 +510,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
                 "best_return": best_return,
                 "wall_time_s": time_before + time.time() - start_time,
             }
-            torch.save(state, resume_path + ".tmp")
-            os.replace(resume_path + ".tmp", resume_path)  # atomic: a kill mid-write keeps the last checkpoint
+            save_atomic(state, resume_path)
     sps = (args.total_timesteps - start_step) / (time.time() - start_time)
     print(f"trained steps {start_step}-{args.total_timesteps} at SPS {sps:.0f}", flush=True)
     env.close()
@@ -608,23 +634,14 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
             next_log = global_step + args.log_freq
             sps = (global_step - window_start) / (time.time() - window_time)
             window_start, window_time = global_step, time.time()
-            recent = f"{np.mean(recent_returns):9.1f}" if recent_returns else "      n/a"
-            print(
-                f"step {global_step:>9d}/{args.total_timesteps}  SPS {sps:5.0f}  recent return {recent}  "
-                f"best eval {best_return:9.1f}  time left {max(0, args.total_timesteps - global_step) / sps / 60:6.1f} min",
-                flush=True,
-            )
+            report_progress(global_step, args.total_timesteps, sps, recent_returns, best_return)
             writer.add_scalar("charts/SPS", sps, global_step)
         if global_step >= next_eval or global_step >= args.total_timesteps:
             next_eval += args.eval_freq
-            seeds = list(range(args.seed * 100_000 + global_step, args.seed * 100_000 + global_step + args.eval_episodes))
-            eval_returns = evaluate(agent, args.env_id, seeds, device)
-            writer.add_scalar("eval/return_mean", eval_returns.mean(), global_step)
-            writer.add_scalar("eval/return_std", eval_returns.std(), global_step)
-            if eval_returns.mean() > best_return:
-                best_return = float(eval_returns.mean())
-                wall = time_before + time.time() - start_time
-                torch.save(expert_checkpoint(agent, args, single_env, global_step, wall, best_return), best_path)
+            wall = time_before + time.time() - start_time
+            best_return = evaluate_and_keep_best(
+                agent, args, single_env, global_step, best_return, best_path, wall, writer, device
+            )
         if global_step >= next_ckpt or global_step >= args.total_timesteps:
             next_ckpt += args.checkpoint_freq
             state = {
@@ -634,8 +651,7 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
                 "best_return": best_return,
                 "wall_time_s": time_before + time.time() - start_time,
             }
-            torch.save(state, resume_path + ".tmp")
-            os.replace(resume_path + ".tmp", resume_path)
+            save_atomic(state, resume_path)
     print(f"trained steps {start_step}-{global_step} at SPS {(global_step - start_step) / (time.time() - start_time):.0f}")
     envs.close()
     return best_path

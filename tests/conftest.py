@@ -23,33 +23,34 @@ def run_script(script: str, *args: str, cwd: str | None = None, check: bool = Tr
     return proc
 
 
-@pytest.fixture(scope="session")
-def tiny_demos(tmp_path_factory) -> str:
-    """An InvertedPendulum expert trained for a few hundred steps, and 3 demonstration episodes of it."""
+DISCRETE_ENV = "LunarLander-v3"
+
+
+def tiny_expert(tmp_path_factory, env_id: str, *flags: str) -> str:
+    """Train a tiny expert with collect_experts.py in a fresh folder; return the path of its demonstrations."""
     out = tmp_path_factory.mktemp("experts")
-    path = str(out / f"{TINY_ENV}.npz")
-    run_script(
-        "collect_experts.py",
-        *("--env-id", TINY_ENV, "--total-timesteps", "600", "--learning-starts", "300", "--num-episodes", "3"),
-        *("--eval-freq", "300", "--eval-episodes", "1", "--checkpoint-freq", "300", "--log-freq", "300"),
-        *("--hidden-sizes", "32", "32", "--output", path),
-        cwd=str(out),
-    )
+    path = str(out / f"{env_id}.npz")
+    run_script("collect_experts.py", "--env-id", env_id, *flags, "--eval-episodes", "1", "--output", path, cwd=str(out))
     return path
 
 
-DISCRETE_ENV = "LunarLander-v3"
+@pytest.fixture(scope="session")
+def tiny_demos(tmp_path_factory) -> str:
+    """An InvertedPendulum TD3 expert trained for a few hundred steps, and 3 demonstration episodes of it."""
+    return tiny_expert(
+        tmp_path_factory,
+        TINY_ENV,
+        *("--total-timesteps", "600", "--learning-starts", "300", "--num-episodes", "3", "--eval-freq", "300"),
+        *("--checkpoint-freq", "300", "--log-freq", "300", "--hidden-sizes", "32", "32"),
+    )
 
 
 @pytest.fixture(scope="session")
 def tiny_discrete_demos(tmp_path_factory) -> str:
     """A LunarLander PPO expert trained for one small rollout, and 2 demonstration episodes of it."""
-    out = tmp_path_factory.mktemp("experts_discrete")
-    path = str(out / f"{DISCRETE_ENV}.npz")
-    run_script(
-        "collect_experts.py",
-        *("--env-id", DISCRETE_ENV, "--algo", "ppo", "--total-timesteps", "1024", "--num-envs", "2", "--num-steps", "512"),
-        *("--update-epochs", "1", "--eval-freq", "1024", "--eval-episodes", "1", "--num-episodes", "2", "--output", path),
-        cwd=str(out),
+    return tiny_expert(
+        tmp_path_factory,
+        DISCRETE_ENV,
+        *("--algo", "ppo", "--total-timesteps", "1024", "--num-envs", "2", "--num-steps", "512"),
+        *("--update-epochs", "1", "--eval-freq", "1024", "--num-episodes", "2"),
     )
-    return path
