@@ -10,6 +10,8 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
   paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
 - PPO learns on r from R_phi, recomputed after each reward update; the environment reward is only logged and evaluated.
 - Discrete actions enter C_theta and R_phi one-hot. B is a FIFO of past rollouts, apart from PPO's on-policy batch.
+- Not in the paper: `--mean-coef` (on) pins the reward's free constant, `--ignore-terminations` (off) removes the
+  termination bias of a learned reward; the README ("Reward drift and termination bias") says why and what they do.
 
     python vlbirl_ppo.py --env-id LunarLander-v3
 """

@@ -9,6 +9,8 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
 - R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. objective, read with sigmoid(A) for the
   paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
 - TD3 learns on r from R_phi, recomputed at every update; the environment reward is only logged and evaluated.
+- Not in the paper: `--mean-coef` (on) pins the reward's free constant, `--ignore-terminations` (off) removes the
+  termination bias of a learned reward; the README ("Reward drift and termination bias") says why and what they do.
 
     python vlbirl_td3.py --env-id Hopper-v4
 """
