@@ -2,17 +2,15 @@
 
 Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui and Doshi), Sec. 5 and Appendix
 ("Expert Policy"): optimal demonstrations come from TD3 experts (continuous actions); the noisy ones from weaker
-experts. This file holds its own learners, one function per algorithm (`--algo`), so that it depends on no other
-script of the project.
-
-    python collect_experts.py --env-id Hopper-v4 --algo td3 --total-timesteps 1000000 --output experts/Hopper-v4.npz
-    python collect_experts.py --env-id Hopper-v4 --from-checkpoint experts/Hopper-v4.pt --num-episodes 25 --overwrite
-    python collect_experts.py --env-id Hopper-v4 --resume runs/Hopper-v4__expert_td3__1__1765700000
+experts; the Assistive Gym ones from SAC experts (Sec. 5.2), through the same Assistive Gym adapter as
+`vlbirl_sac_assistive.py`. This file holds its own learners (TD3 and SAC share one off-policy loop, PPO and A2C
+one on-policy loop), so that it depends on no other script of the project.
 
 A training run keeps the best deterministic checkpoint seen at its evaluations and records the demonstrations from
 it. The demonstration file format is documented in the README ("Demonstration files").
 """
 
+import copy
 import json
 import math
 import os
@@ -36,15 +34,16 @@ from torch.utils.tensorboard import SummaryWriter
 @dataclass
 class Args:
     env_id: str = "Hopper-v4"
-    """the gymnasium environment id"""
-    algo: Literal["td3", "ppo", "a2c"] = "td3"
-    """the expert's learning algorithm: td3 (optimal continuous), ppo (optimal discrete, noisy continuous), a2c"""
+    """the gymnasium environment id, or an Assistive Gym one (FeedingSawyer-v1, ...; README, "Assistive Gym")"""
+    algo: Literal["td3", "sac", "ppo", "a2c"] = "td3"
+    """the expert's learning algorithm: td3 (optimal continuous), sac (Assistive Gym), ppo (optimal discrete, noisy
+    continuous), a2c (noisy discrete)"""
     total_timesteps: int = 1_000_000
     """environment steps of expert training"""
     learning_starts: int = 10_000
     """steps of uniformly random actions before the first update"""
-    num_episodes: int = 25
-    """demonstration episodes to record"""
+    num_episodes: int | None = None
+    """demonstration episodes to record (default: 25, sac 50 as in the paper's Assistive Gym experiments)"""
     output: str | None = None
     """the demonstration file (default: experts/{env_id}.npz); the expert checkpoint goes beside it as .pt"""
     from_checkpoint: str | None = None
@@ -76,27 +75,33 @@ class Args:
 
     # shared by the learners; None takes the --algo's default (ALGO_DEFAULTS)
     hidden_sizes: tuple[int, ...] | None = None
-    """hidden layer sizes (default: td3 [256,256], ppo and a2c [64,64])"""
+    """hidden layer sizes (default: td3 [256,256], sac [512,512] as the paper's, ppo and a2c [64,64])"""
     learning_rate: float | None = None
-    """learning rate (default: td3 3e-4, ppo 3e-4, a2c 7e-4)"""
+    """learning rate (default: td3 and sac 3e-4, ppo 3e-4, a2c 7e-4)"""
     gamma: float | None = None
-    """discount factor (default: td3 0.99, ppo 0.999, a2c 0.995)"""
+    """discount factor (default: td3 and sac 0.99, ppo 0.999, a2c 0.995)"""
 
-    # TD3, with the settings of Fujimoto et al.'s reference code (about twice as fast on a CPU as [400, 300])
+    # TD3, with the settings of Fujimoto et al.'s reference code (about twice as fast on a CPU as [400, 300]),
+    # and SAC, with Stable-Baselines3's, as the paper's Assistive Gym experts
     tau: float = 0.005
     """target network Polyak rate"""
     batch_size: int = 256
     """minibatch size of each update"""
     buffer_size: int = 1_000_000
     """replay buffer capacity"""
-    exploration_noise: float = 0.1
-    """std of the Gaussian exploration noise, in units of half the action range"""
+    exploration_noise: float | None = None
+    """std of the Gaussian exploration noise, in units of half the action range (default: td3 0.1; sac 0.2, the
+    paper's action noise, added to the policy's sample)"""
     policy_noise: float = 0.2
     """std of the target policy smoothing noise"""
     noise_clip: float = 0.5
     """clip of the target policy smoothing noise"""
     policy_frequency: int = 2
-    """delayed policy updates: one actor update per this many critic updates"""
+    """TD3's delayed policy updates: one actor update per this many critic updates"""
+    alpha: float = 0.2
+    """SAC's entropy temperature, the initial one when --autotune"""
+    autotune: bool = True
+    """SAC: tune the temperature to keep the policy's entropy at -dim(A)"""
 
     # PPO and A2C (RL Baselines3 Zoo's LunarLander settings), over a vector of environments
     num_envs: int | None = None
@@ -122,7 +127,8 @@ class Args:
 
 
 ALGO_DEFAULTS = {
-    "td3": {"hidden_sizes": (256, 256), "learning_rate": 3e-4, "gamma": 0.99},
+    "td3": {"hidden_sizes": (256, 256), "learning_rate": 3e-4, "gamma": 0.99, "exploration_noise": 0.1},
+    "sac": {"hidden_sizes": (512, 512), "learning_rate": 3e-4, "gamma": 0.99, "exploration_noise": 0.2, "num_episodes": 50},
     "ppo": {
         "hidden_sizes": (64, 64),
         "learning_rate": 3e-4,
@@ -145,15 +151,78 @@ ALGO_DEFAULTS = {
 
 
 def resolve_defaults(args: Args) -> Args:
-    for key, value in ALGO_DEFAULTS[args.algo].items():
+    for key, value in {"num_episodes": 25, **ALGO_DEFAULTS[args.algo]}.items():
         if getattr(args, key) is None:
             setattr(args, key, value)
     return args
 
 
+ASSISTIVE_TASKS = ("Feeding", "BedBathing", "ScratchItch", "Drinking", "Dressing", "ArmManipulation")
+ASSISTIVE_EPISODE_STEPS = 200  # every Assistive Gym episode lasts exactly this long
+ASSISTIVE_INSTALL = (
+    "install it as the README's \"Assistive Gym\" section says (gym 0.21, its authors' pybullet fork, then "
+    "`pip install --no-deps git+https://github.com/Healthcare-Robotics/assistive-gym.git`)"
+)
+
+
+class AssistiveGymAdapter(gym.Env):
+    """An Assistive Gym env, written for the old `gym` 0.21 API, as a gymnasium env.
+
+    Old API: reset() returns only the observation, step() returns (obs, reward, done, info), seeding is env.seed().
+    Here: reset(seed=...) seeds through env.seed(); observations are float32 (Assistive Gym returns float64 under a
+    float32 space); and the fixed 200-step end, which Assistive Gym flags as `done`, is a truncation, never a
+    termination: it is a time limit, so the learner bootstraps through it. Assistive Gym has no terminal states."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, env, env_id: str, max_episode_steps: int = ASSISTIVE_EPISODE_STEPS):
+        self.env, self.max_episode_steps, self.elapsed_steps = env, max_episode_steps, 0
+        obs_space, act_space = env.observation_space, env.action_space
+        self.observation_space = gym.spaces.Box(
+            np.asarray(obs_space.low, np.float32), np.asarray(obs_space.high, np.float32), dtype=np.float32
+        )
+        self.action_space = gym.spaces.Box(
+            np.asarray(act_space.low, np.float32), np.asarray(act_space.high, np.float32), dtype=np.float32
+        )
+        self.spec = gym.envs.registration.EnvSpec(env_id, max_episode_steps=max_episode_steps)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.env.seed(seed)
+        self.elapsed_steps = 0
+        return np.asarray(self.env.reset(), dtype=np.float32), {}
+
+    def step(self, action):
+        obs, reward, done, info = self.env.step(np.asarray(action, dtype=np.float32))
+        self.elapsed_steps += 1
+        truncated = bool(done) or self.elapsed_steps >= self.max_episode_steps
+        return np.asarray(obs, dtype=np.float32), float(reward), False, truncated, dict(info)
+
+    def close(self):
+        self.env.close()
+
+
+def is_assistive(env_id: str) -> bool:
+    return env_id.removeprefix("assistive_gym:").startswith(ASSISTIVE_TASKS)
+
+
+def make_base_env(env_id: str) -> gym.Env:
+    """A gymnasium env for a gymnasium id, or an Assistive Gym env through AssistiveGymAdapter."""
+    if not is_assistive(env_id):
+        return gym.make(env_id)
+    try:
+        import assistive_gym  # noqa: F401  (registers its envs with the old gym)
+        import gym as old_gym
+    except ImportError as e:
+        sys.exit(f"error: {env_id} is an Assistive Gym env, and {e.name} is not installed: {ASSISTIVE_INSTALL}")
+    name = env_id.removeprefix("assistive_gym:")
+    return AssistiveGymAdapter(old_gym.make(f"assistive_gym:{name}"), name)
+
+
 def make_env(env_id: str, seed: int) -> gym.Env:
     """One environment that records episode statistics; its action space is seeded too."""
-    env = gym.make(env_id)
+    env = make_base_env(env_id)
     env = gym.wrappers.RecordEpisodeStatistics(env)
     env.action_space.seed(seed)
     return env
@@ -179,6 +248,31 @@ class Actor(nn.Module):
         return torch.tanh(self.net(obs)) * self.action_scale + self.action_bias
 
     act = forward  # the deterministic action, the interface every expert policy has
+
+
+class GaussianActor(nn.Module):
+    """SAC's squashed Gaussian policy a = scale * tanh(u) + bias, u ~ N(m(s), s(s)^2); `act` gives tanh(m(s))."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], low: np.ndarray, high: np.ndarray):
+        super().__init__()
+        self.trunk = nn.Sequential(mlp([obs_dim, *hidden]), nn.ReLU())
+        self.head = nn.Linear(hidden[-1], 2 * act_dim)  # mean and log std
+        self.register_buffer("action_scale", torch.as_tensor((high - low) / 2.0, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.as_tensor((high + low) / 2.0, dtype=torch.float32))
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        mean, _ = self.head(self.trunk(obs)).chunk(2, -1)
+        return torch.tanh(mean) * self.action_scale + self.action_bias
+
+    def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action a ~ pi(. | s) and log pi(a | s), with the tanh's change of variables."""
+        mean, log_std = self.head(self.trunk(obs)).chunk(2, -1)
+        std = log_std.clamp(-5.0, 2.0).exp()
+        u = mean + std * torch.randn_like(mean)
+        log_prob = torch.distributions.Normal(mean, std).log_prob(u)
+        # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), exact and finite for large |u|
+        log_prob = log_prob - 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u)) - torch.log(self.action_scale)
+        return torch.tanh(u) * self.action_scale + self.action_bias, log_prob.sum(-1)
 
 
 class EnsembleLinear(nn.Module):
@@ -314,7 +408,7 @@ def expert_checkpoint(
     }
     if not discrete:
         ckpt.update(action_low=env.action_space.low.tolist(), action_high=env.action_space.high.tolist())
-    if args.algo != "td3":
+    if args.algo in ("ppo", "a2c"):
         ckpt.update(discrete=discrete, normalize_obs=bool(args.normalize_obs))
     return ckpt
 
@@ -324,9 +418,9 @@ def load_expert(path: str) -> tuple[nn.Module, dict]:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
         hidden = tuple(ckpt["hidden_sizes"])
-        if ckpt["algo"] == "td3":
+        if ckpt["algo"] in ("td3", "sac"):
             low, high = np.array(ckpt["action_low"]), np.array(ckpt["action_high"])
-            policy = Actor(ckpt["obs_dim"], ckpt["act_dim"], hidden, low, high)
+            policy = (Actor if ckpt["algo"] == "td3" else GaussianActor)(ckpt["obs_dim"], ckpt["act_dim"], hidden, low, high)
         else:
             policy = ActorCritic(ckpt["obs_dim"], ckpt["act_dim"], hidden, ckpt["discrete"], ckpt["normalize_obs"])
         policy.load_state_dict(ckpt["actor"])
@@ -355,7 +449,7 @@ def env_action(policy: nn.Module, obs: np.ndarray, env: gym.Env, device: torch.d
 @torch.no_grad()
 def evaluate(policy: nn.Module, env_id: str, seeds: list[int], device: torch.device) -> np.ndarray:
     """True undiscounted return of the deterministic policy, one episode from each reset seed."""
-    env = gym.make(env_id)
+    env = make_base_env(env_id)
     returns = []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
@@ -408,41 +502,130 @@ def save_atomic(state: dict, path: str):
     os.replace(path + ".tmp", path)
 
 
-def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
-    """TD3 (Fujimoto et al., 2018) on the true reward; returns the path of the best expert checkpoint."""
-    env = make_env(args.env_id, args.seed)
-    assert isinstance(env.action_space, gym.spaces.Box), "--algo td3 needs a continuous (Box) action space"
-    obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
-    low, high = env.action_space.low, env.action_space.high
+class TD3:
+    """TD3 (Fujimoto et al., 2018): deterministic actor, clipped double-Q, target policy smoothing, delayed updates."""
 
-    actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
-    qf = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
-    actor_target = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
-    qf_target = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
-    actor_target.load_state_dict(actor.state_dict())
-    qf_target.load_state_dict(qf.state_dict())
-    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate)
-    qf_optimizer = torch.optim.Adam(qf.parameters(), lr=args.learning_rate)
+    state_keys = ("actor", "qf", "actor_target", "qf_target", "actor_optimizer", "qf_optimizer")
+
+    def __init__(self, args: Args, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray, device: torch.device):
+        self.args = args
+        self.actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
+        self.qf = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
+        self.actor_target, self.qf_target = copy.deepcopy(self.actor), copy.deepcopy(self.qf)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=args.learning_rate)
+        self.qf_optimizer = torch.optim.Adam(self.qf.parameters(), lr=args.learning_rate)
+        self.online = [*self.actor.parameters(), *self.qf.parameters()]
+        self.targets = [*self.actor_target.parameters(), *self.qf_target.parameters()]
+        self.low, self.high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
+
+    @torch.no_grad()
+    def explore(self, obs: torch.Tensor) -> torch.Tensor:
+        a = self.actor(obs)
+        return (a + torch.randn_like(a) * self.args.exploration_noise * self.actor.action_scale).clamp(self.low, self.high)
+
+    def update(self, batch, step: int) -> dict[str, torch.Tensor]:
+        args, (obs, actions, rewards, next_obs, terminations) = self.args, batch
+        with torch.no_grad():
+            noise = (torch.randn_like(actions) * args.policy_noise).clamp(-args.noise_clip, args.noise_clip)
+            next_actions = (self.actor_target(next_obs) + noise * self.actor.action_scale).clamp(self.low, self.high)
+            next_q = self.qf_target(next_obs, next_actions).min(0).values
+            target_q = rewards + args.gamma * (1.0 - terminations) * next_q
+        qf_loss = F.mse_loss(self.qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
+        self.qf_optimizer.zero_grad(set_to_none=True)
+        qf_loss.backward()
+        self.qf_optimizer.step()
+        losses = {"losses/qf_loss": qf_loss}
+        if step % args.policy_frequency == 0:
+            actor_loss = -self.qf(obs, self.actor(obs))[0].mean()
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_optimizer.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(self.targets, self.online, args.tau)
+            losses["losses/actor_loss"] = actor_loss
+        return losses
+
+
+class Temperature(nn.Module):
+    """SAC's entropy temperature alpha = exp(log_alpha), a module so that checkpoints hold it like the networks."""
+
+    def __init__(self, alpha: float):
+        super().__init__()
+        self.log_alpha = nn.Parameter(torch.tensor(math.log(alpha)))
+
+
+class SAC:
+    """SAC (Haarnoja et al., 2018) with twin soft critics and automatic entropy tuning; the paper's Assistive Gym
+    experts add Gaussian action noise to the policy's samples in rollouts."""
+
+    state_keys = ("actor", "qf", "qf_target", "temperature", "actor_optimizer", "qf_optimizer", "alpha_optimizer")
+
+    def __init__(self, args: Args, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray, device: torch.device):
+        self.args = args
+        self.actor = GaussianActor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
+        self.qf = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
+        self.qf_target = copy.deepcopy(self.qf)
+        self.temperature = Temperature(args.alpha).to(device)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=args.learning_rate)
+        self.qf_optimizer = torch.optim.Adam(self.qf.parameters(), lr=args.learning_rate)
+        self.alpha_optimizer = torch.optim.Adam(self.temperature.parameters(), lr=args.learning_rate)
+        self.target_entropy = -float(act_dim)
+        self.low, self.high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
+
+    @torch.no_grad()
+    def explore(self, obs: torch.Tensor) -> torch.Tensor:
+        a, _ = self.actor.sample(obs)
+        return (a + torch.randn_like(a) * self.args.exploration_noise * self.actor.action_scale).clamp(self.low, self.high)
+
+    def update(self, batch, step: int) -> dict[str, torch.Tensor]:
+        args, (obs, actions, rewards, next_obs, terminations) = self.args, batch
+        alpha = self.temperature.log_alpha.detach().exp()
+        with torch.no_grad():
+            next_actions, next_log_prob = self.actor.sample(next_obs)
+            next_v = self.qf_target(next_obs, next_actions).min(0).values - alpha * next_log_prob
+            target_q = rewards + args.gamma * (1.0 - terminations) * next_v
+        qf_loss = F.mse_loss(self.qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
+        self.qf_optimizer.zero_grad(set_to_none=True)
+        qf_loss.backward()
+        self.qf_optimizer.step()
+        new_actions, log_prob = self.actor.sample(obs)
+        actor_loss = (alpha * log_prob - self.qf(obs, new_actions).min(0).values).mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_optimizer.step()
+        losses = {"losses/qf_loss": qf_loss, "losses/actor_loss": actor_loss, "losses/alpha": alpha}
+        if args.autotune:
+            alpha_loss = -(self.temperature.log_alpha.exp() * (log_prob.detach() + self.target_entropy)).mean()
+            self.alpha_optimizer.zero_grad(set_to_none=True)
+            alpha_loss.backward()
+            self.alpha_optimizer.step()
+            losses["losses/alpha_loss"] = alpha_loss
+        with torch.no_grad():
+            torch._foreach_lerp_(list(self.qf_target.parameters()), list(self.qf.parameters()), args.tau)
+        return losses
+
+
+def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
+    """TD3 or SAC on the true reward, one update per env step; returns the path of the best expert checkpoint."""
+    env = make_env(args.env_id, args.seed)
+    if not isinstance(env.action_space, gym.spaces.Box):
+        sys.exit(f"error: --algo {args.algo} needs a continuous (Box) action space; {args.env_id} has discrete actions")
+    obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
+    learner = (TD3 if args.algo == "td3" else SAC)(args, obs_dim, act_dim, env.action_space.low, env.action_space.high, device)
     rb = ReplayBuffer(min(args.buffer_size, args.total_timesteps), obs_dim, act_dim, device)
-    online = list(actor.parameters()) + list(qf.parameters())
-    targets = list(actor_target.parameters()) + list(qf_target.parameters())
 
     start_step, best_return, time_before = 0, -math.inf, 0.0  # best: of the deterministic policy at an evaluation
     resume_path = os.path.join(run_dir, "resume.pt")
     best_path = os.path.join(run_dir, "expert.pt")
     if os.path.exists(resume_path):
         state = torch.load(resume_path, map_location=device, weights_only=True)
-        for module, key in ((actor, "actor"), (qf, "qf"), (actor_target, "actor_target"), (qf_target, "qf_target")):
-            module.load_state_dict(state[key])
-        actor_optimizer.load_state_dict(state["actor_optimizer"])
-        qf_optimizer.load_state_dict(state["qf_optimizer"])
+        for key in learner.state_keys:
+            getattr(learner, key).load_state_dict(state[key])
         rb.load_state_dict(state["buffer"])
         start_step, time_before = state["global_step"], state["wall_time_s"]
         best_return = best_so_far(best_path, state["best_return"])
         print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
 
-    action_low, action_high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
-    action_noise = args.exploration_noise * actor.action_scale
     obs, _ = env.reset(seed=args.seed + start_step)
     recent_returns: list[float] = []
     start_time = window_time = time.time()
@@ -450,9 +633,7 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
         if global_step < args.learning_starts:
             action = env.action_space.sample()
         else:
-            with torch.no_grad():
-                a = actor(torch.as_tensor(obs, dtype=torch.float32, device=device))
-                action = (a + torch.randn_like(a) * action_noise).clamp(action_low, action_high).cpu().numpy()
+            action = learner.explore(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
         next_obs, reward, terminated, truncated, info = env.step(action)
         # terminated stops bootstrapping; truncated (time limit) does not: the stored next_obs is the real s'
         rb.add(obs, action, float(reward), next_obs, terminated)
@@ -462,31 +643,15 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
             recent_returns = (recent_returns + [episode_return])[-10:]
             writer.add_scalar("charts/episodic_return", episode_return, global_step)
             writer.add_scalar("charts/episodic_length", int(info["episode"]["l"]), global_step)
+            if "task_success" in info:  # Assistive Gym's count of the goal reached
+                writer.add_scalar("charts/task_success", float(info["task_success"]), global_step)
             obs, _ = env.reset()
 
         if global_step >= args.learning_starts:
-            b_obs, b_actions, b_rewards, b_next_obs, b_terminations = rb.sample(args.batch_size)
-            with torch.no_grad():
-                noise = (torch.randn_like(b_actions) * args.policy_noise).clamp(-args.noise_clip, args.noise_clip)
-                next_actions = (actor_target(b_next_obs) + noise * actor.action_scale).clamp(action_low, action_high)
-                next_q = qf_target(b_next_obs, next_actions).min(0).values
-                target_q = b_rewards + args.gamma * (1.0 - b_terminations) * next_q
-            qf_loss = F.mse_loss(qf(b_obs, b_actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
-            qf_optimizer.zero_grad(set_to_none=True)
-            qf_loss.backward()
-            qf_optimizer.step()
-
-            if global_step % args.policy_frequency == 0:
-                actor_loss = -qf(b_obs, actor(b_obs))[0].mean()
-                actor_optimizer.zero_grad(set_to_none=True)
-                actor_loss.backward()
-                actor_optimizer.step()
-                with torch.no_grad():
-                    torch._foreach_lerp_(targets, online, args.tau)
-                if global_step % 1000 < args.policy_frequency:
-                    writer.add_scalar("losses/actor_loss", actor_loss.item(), global_step)
+            losses = learner.update(rb.sample(args.batch_size), global_step)
             if global_step % 1000 == 0:
-                writer.add_scalar("losses/qf_loss", qf_loss.item(), global_step)
+                for key, value in losses.items():
+                    writer.add_scalar(key, value.item(), global_step)
 
         step = global_step + 1
         if step % args.log_freq == 0:
@@ -496,20 +661,15 @@ def train_td3(args: Args, run_dir: str, writer: SummaryWriter, device: torch.dev
             writer.add_scalar("charts/SPS", sps, step)
         if step % args.eval_freq == 0 or step == args.total_timesteps:
             wall = time_before + time.time() - start_time
-            best_return = evaluate_and_keep_best(actor, args, env, step, best_return, best_path, wall, writer, device)
+            best_return = evaluate_and_keep_best(learner.actor, args, env, step, best_return, best_path, wall, writer, device)
         if step % args.checkpoint_freq == 0 or step == args.total_timesteps:
-            state = {
-                "actor": actor.state_dict(),
-                "qf": qf.state_dict(),
-                "actor_target": actor_target.state_dict(),
-                "qf_target": qf_target.state_dict(),
-                "actor_optimizer": actor_optimizer.state_dict(),
-                "qf_optimizer": qf_optimizer.state_dict(),
-                "buffer": rb.state_dict(),
-                "global_step": step,
-                "best_return": best_return,
-                "wall_time_s": time_before + time.time() - start_time,
-            }
+            state = {key: getattr(learner, key).state_dict() for key in learner.state_keys}
+            state.update(
+                buffer=rb.state_dict(),
+                global_step=step,
+                best_return=best_return,
+                wall_time_s=time_before + time.time() - start_time,
+            )
             save_atomic(state, resume_path)
     sps = (args.total_timesteps - start_step) / (time.time() - start_time)
     print(f"trained steps {start_step}-{args.total_timesteps} at SPS {sps:.0f}", flush=True)
@@ -657,12 +817,12 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
     return best_path
 
 
-TRAINERS = {"td3": train_td3, "ppo": train_actor_critic, "a2c": train_actor_critic}
+TRAINERS = {"td3": train_off_policy, "sac": train_off_policy, "ppo": train_actor_critic, "a2c": train_actor_critic}
 
 
 def record_demonstrations(policy: nn.Module, env_id: str, seeds: list[int]) -> dict[str, np.ndarray]:
     """Roll out the deterministic expert once from each reset seed and return the demonstration arrays."""
-    env = gym.make(env_id)
+    env = make_base_env(env_id)
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     keys = ("obs", "actions", "next_obs", "rewards", "terminations", "truncations")
     data: dict[str, list] = {k: [] for k in keys}

@@ -54,3 +54,17 @@ def tiny_discrete_demos(tmp_path_factory) -> str:
         *("--algo", "ppo", "--total-timesteps", "1024", "--num-envs", "2", "--num-steps", "512"),
         *("--update-epochs", "1", "--eval-freq", "1024", "--num-episodes", "2"),
     )
+
+
+CONTINUOUS_ARM_ENV = "Reacher-v4"
+
+
+@pytest.fixture(scope="session")
+def tiny_sac_demos(tmp_path_factory) -> str:
+    """A Reacher SAC expert trained for a few hundred steps, and 3 demonstration episodes of it."""
+    return tiny_expert(
+        tmp_path_factory,
+        CONTINUOUS_ARM_ENV,
+        *("--algo", "sac", "--total-timesteps", "600", "--learning-starts", "300", "--num-episodes", "3"),
+        *("--eval-freq", "300", "--checkpoint-freq", "300", "--log-freq", "300", "--hidden-sizes", "32", "32"),
+    )

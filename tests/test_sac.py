@@ -1,0 +1,300 @@
+"""vlbirl_sac_assistive.py: the Assistive Gym adapter against a test double, SAC's pieces against their closed forms,
+and the script and collect_experts.py --algo sac end to end on budgets of seconds."""
+
+import glob
+import json
+import math
+import os
+import sys
+import types
+from types import SimpleNamespace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import CONTINUOUS_ARM_ENV, run_script
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import collect_experts
+import vlbirl_sac_assistive as v
+
+OBS, ACT = 5, 2
+
+
+class FakeAssistiveEnv:
+    """Behaves as the measured Assistive Gym envs do under gym 0.21: reset() returns only a float64 observation,
+    step() returns (obs, reward, done, info) with done at exactly step 200, seeding is seed(), and info counts
+    task successes. Its observations are a function of the seed and the step, so that seeding can be checked."""
+
+    def __init__(self, obs_dim: int = 25, act_dim: int = 7):
+        bound = np.full(obs_dim, 1e9, np.float32)
+        self.observation_space = SimpleNamespace(low=-bound, high=bound)
+        self.action_space = SimpleNamespace(low=-np.ones(act_dim, np.float32), high=np.ones(act_dim, np.float32))
+        self.obs_dim, self.rng, self.t, self.closed = obs_dim, np.random.default_rng(), 0, False
+
+    def seed(self, seed):
+        self.rng = np.random.default_rng(seed)
+        return [seed]
+
+    def reset(self):
+        self.t = 0
+        return self.rng.normal(size=self.obs_dim)  # float64, as Assistive Gym returns
+
+    def step(self, action):
+        assert action.shape == (7,)
+        self.t += 1
+        reward = -1.0 + (10.0 if self.t == 150 else 0.0)
+        return self.rng.normal(size=self.obs_dim), reward, self.t >= 200, {"task_success": int(self.t >= 150)}
+
+    def close(self):
+        self.closed = True
+
+
+def test_adapter_gives_float32_observations_and_truncates_at_200_steps():
+    env = v.AssistiveGymAdapter(FakeAssistiveEnv(), "FeedingSawyer-v1")
+    assert env.observation_space.dtype == np.float32 and env.observation_space.shape == (25,)
+    assert env.action_space.shape == (7,) and env.spec.id == "FeedingSawyer-v1"
+    obs, info = env.reset(seed=3)
+    assert obs.dtype == np.float32 and info == {}
+    assert env.observation_space.contains(obs)
+    for t in range(1, 201):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert obs.dtype == np.float32 and isinstance(reward, float)
+        assert terminated is False  # Assistive Gym's done is its time limit, never a terminal state
+        assert truncated is (t == 200)
+    assert info["task_success"] == 1
+    env.close()
+    assert env.env.closed
+
+
+def test_adapter_seeds_through_the_old_seed_method():
+    env = v.AssistiveGymAdapter(FakeAssistiveEnv(), "FeedingSawyer-v1")
+    first, _ = env.reset(seed=7)
+    step_a = env.step(np.zeros(7, np.float32))[0]
+    other, _ = env.reset(seed=8)
+    again, _ = env.reset(seed=7)
+    step_b = env.step(np.zeros(7, np.float32))[0]
+    np.testing.assert_array_equal(first, again)
+    np.testing.assert_array_equal(step_a, step_b)
+    assert not np.array_equal(first, other)
+    assert env.elapsed_steps == 1  # a reset restarts the 200-step count
+
+
+@pytest.fixture
+def fake_assistive_gym(monkeypatch):
+    """`import assistive_gym` and the old `gym.make('assistive_gym:...')`, as the installed packages would give."""
+    made = []
+
+    def make(env_id):
+        made.append(env_id)
+        return FakeAssistiveEnv()
+
+    monkeypatch.setitem(sys.modules, "assistive_gym", types.ModuleType("assistive_gym"))
+    monkeypatch.setitem(sys.modules, "gym", SimpleNamespace(make=make))
+    return made
+
+
+def test_make_env_builds_assistive_envs_through_the_adapter(fake_assistive_gym):
+    env = v.make_env("FeedingSawyer-v1", seed=1)
+    assert fake_assistive_gym == ["assistive_gym:FeedingSawyer-v1"]
+    env.reset(seed=1)
+    for _ in range(200):
+        _, _, terminated, truncated, info = env.step(env.action_space.sample())
+    assert truncated and not terminated
+    assert info["episode"]["l"] == 200 and info["episode"]["r"] == pytest.approx(-190.0)
+    # the evaluation reads the task success of each episode's last step
+    returns, successes = v.episode_returns("FeedingSawyer-v1", [1, 2], lambda obs, env: np.zeros(7, np.float32))
+    np.testing.assert_allclose(returns, [-190.0, -190.0])
+    np.testing.assert_array_equal(successes, [1.0, 1.0])
+
+
+def test_collect_experts_uses_the_same_adapter(fake_assistive_gym):
+    env = collect_experts.make_env("assistive_gym:ScratchItchSawyer-v1", seed=1)
+    assert fake_assistive_gym == ["assistive_gym:ScratchItchSawyer-v1"]
+    assert env.reset(seed=0)[0].dtype == np.float32
+
+
+def test_gymnasium_envs_report_no_task_success():
+    returns, successes = v.episode_returns(CONTINUOUS_ARM_ENV, [0], lambda obs, env: np.zeros(2, np.float32))
+    assert returns.shape == (1,) and np.isnan(successes).all()
+
+
+# ----- SAC -----
+
+
+def test_actor_log_prob_is_the_squashed_gaussian_density():
+    torch.manual_seed(0)
+    low, high = np.array([-2.0, 0.0]), np.array([2.0, 1.0])
+    actor = v.Actor(OBS, ACT, (16,), low, high)
+    obs = torch.randn(256, OBS)
+    torch.manual_seed(1)
+    actions, log_prob = actor.sample(obs)
+    mean, log_std = actor.head(actor.trunk(obs)).chunk(2, -1)
+    dist = torch.distributions.TransformedDistribution(
+        torch.distributions.Normal(mean, log_std.clamp(-5, 2).exp()),
+        [torch.distributions.TanhTransform(), torch.distributions.AffineTransform(actor.action_bias, actor.action_scale)],
+    )
+    # away from the box's edges, where float32 atanh is exact enough to invert the sample
+    inside = ((actions - actor.action_bias).abs() < 0.99 * actor.action_scale).all(-1)
+    assert inside.sum() > 100
+    expected = dist.log_prob(actions).sum(-1)
+    torch.testing.assert_close(log_prob[inside], expected[inside], rtol=1e-4, atol=1e-3)
+    assert ((actions >= actor.action_bias - actor.action_scale) & (actions <= actor.action_bias + actor.action_scale)).all()
+    # called, the actor gives the deterministic action tanh(mean), inside the box
+    torch.testing.assert_close(actor(obs), torch.tanh(mean) * actor.action_scale + actor.action_bias)
+
+
+def test_soft_value_is_min_q_minus_alpha_log_pi():
+    torch.manual_seed(0)
+    actor, qf = v.Actor(OBS, ACT, (16,), -np.ones(ACT), np.ones(ACT)), v.TwinQ(OBS, ACT, (16,))
+    obs, alpha = torch.randn(32, OBS), torch.tensor(0.3)
+    torch.manual_seed(5)
+    value = v.soft_value(actor, qf, obs, alpha)
+    torch.manual_seed(5)
+    actions, log_prob = actor.sample(obs)
+    q = qf(obs, actions)
+    torch.testing.assert_close(value, torch.minimum(q[0], q[1]) - 0.3 * log_prob)
+
+
+@pytest.mark.parametrize("entropy_gap, direction", [(+1.0, +1), (-1.0, -1)])
+def test_alpha_rises_when_entropy_is_below_target_and_falls_above(entropy_gap, direction):
+    target_entropy = -2.0
+    # log pi = -(entropy); entropy below the target by 1 means log pi = -target + 1
+    log_prob = torch.full((64,), -target_entropy + entropy_gap)
+    log_alpha = torch.tensor(math.log(0.2), requires_grad=True)
+    optimizer = torch.optim.Adam([log_alpha], lr=0.1)
+    for _ in range(10):
+        loss = v.alpha_loss(log_alpha, log_prob, target_entropy)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert direction * (log_alpha.item() - math.log(0.2)) > 0.5
+    # and only alpha learns from it: log pi is detached
+    log_prob = log_prob.clone().requires_grad_()
+    v.alpha_loss(log_alpha, log_prob, target_entropy).backward()
+    assert log_prob.grad is None
+
+
+def test_sac_target_uses_the_learned_reward_and_stops_at_termination():
+    torch.manual_seed(0)
+    actor, qf = v.Actor(OBS, ACT, (16,), -np.ones(ACT), np.ones(ACT)), v.TwinQ(OBS, ACT, (16,))
+    reward_net = v.RewardNet(OBS, ACT, (16,))
+    obs, actions, next_obs = torch.randn(8, OBS), torch.rand(8, ACT) * 2 - 1, torch.randn(8, OBS)
+    terminations = torch.tensor([1.0, 0.0] * 4)
+    args = SimpleNamespace(gamma=0.97, policy_reward="mean")
+    target = v.sac_target(reward_net, actor, qf, torch.tensor(0.1), obs, actions, next_obs, terminations, args)
+    mu = reward_net(obs, actions)[0]
+    torch.testing.assert_close(target[terminations == 1], mu[terminations == 1])
+    assert not torch.allclose(target[terminations == 0], mu[terminations == 0])
+    assert not target.requires_grad
+
+
+# ----- the script and collect_experts.py --algo sac, end to end -----
+
+TINY_SAC = (
+    *("--env-id", CONTINUOUS_ARM_ENV, "--total-timesteps", "600", "--learning-starts", "200", "--rollout-steps", "200"),
+    *("--gradient-steps", "20", "--irl-updates", "3", "--eval-freq", "200", "--eval-episodes", "2"),
+    *("--final-eval-episodes", "4", "--hidden-sizes", "32", "32", "--irl-hidden-sizes", "16", "16"),
+)
+
+
+def test_vlbirl_sac_end_to_end(tiny_sac_demos, tmp_path):
+    runs = tmp_path / "runs"
+    run_script("vlbirl_sac_assistive.py", *TINY_SAC, "--expert-data", tiny_sac_demos, "--runs-dir", str(runs), "--save-model")
+    (run_dir,) = glob.glob(str(runs / "*"))
+    assert os.path.basename(run_dir).startswith(f"{CONTINUOUS_ARM_ENV}__vlbirl_sac__1__")
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["final_eval_episodes"] == 4 and summary["ile_episodes"] == 3
+    assert summary["task_success_mean"] is None  # Reacher reports no task success
+    expert, rand = summary["expert_return_mean"], summary["random_return_mean"]
+    assert summary["normalized_score"] == pytest.approx((summary["eval_return_mean"] - rand) / (expert - rand))
+    acc = EventAccumulator(run_dir)
+    acc.Reload()
+    logged = {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+    for tag in ("irl/reverse_kl", "irl/expert_accuracy", "irl/reward_true_corr", "losses/qf_loss", "losses/actor_loss"):
+        assert tag in logged, tag
+    for tag in ("losses/alpha", "losses/alpha_loss", "losses/entropy", "eval/return_mean", "eval/ile"):
+        assert tag in logged, tag
+    # one IRL and SAC round per iteration from learning_starts on (steps 200, 400, 600), each with an evaluation
+    assert len(logged["irl/reverse_kl"]) == 3 and len(logged["eval/return_mean"]) == 3
+    # autotuning moved the temperature away from its initial 0.2
+    assert logged["losses/alpha"][-1] != pytest.approx(0.2)
+    best = torch.load(os.path.join(run_dir, "best.pt"), weights_only=True)
+    assert {"actor", "qf", "qf_target", "classifier", "reward_net", "log_alpha"} <= set(best)
+    final = torch.load(os.path.join(run_dir, "final.pt"), weights_only=True)
+    assert {"actor_optimizer", "qf_optimizer", "alpha_optimizer", "reward_optimizer"} <= set(final)
+
+
+def bad(*args: str) -> str:
+    proc = run_script("vlbirl_sac_assistive.py", *args, check=False)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+def test_assistive_env_without_assistive_gym_says_how_to_install():
+    try:
+        import assistive_gym  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("assistive_gym is installed: there is no error to show")
+    msg = bad()  # the default env, FeedingSawyer-v1
+    assert "FeedingSawyer-v1 is an Assistive Gym env" in msg and "not installed" in msg
+    assert "pip install --no-deps git+https://github.com/Healthcare-Robotics/assistive-gym.git" in msg
+    assert "README" in msg
+
+
+def test_missing_demos_name_the_sac_command(tmp_path):
+    msg = bad("--env-id", CONTINUOUS_ARM_ENV, "--expert-data", str(tmp_path / "none.npz"))
+    assert f"python collect_experts.py --env-id {CONTINUOUS_ARM_ENV} --algo sac" in msg
+
+
+def test_discrete_env_points_to_ppo(tiny_sac_demos):
+    assert "vlbirl_ppo.py" in bad("--env-id", "CartPole-v1", "--expert-data", tiny_sac_demos)
+
+
+def test_demos_of_another_env_name_both_shapes(tiny_sac_demos):
+    msg = bad("--env-id", "Pusher-v5", "--expert-data", tiny_sac_demos)
+    assert "(11,)" in msg and "(23,)" in msg and "(2,)" in msg and "(7,)" in msg
+
+
+def test_collect_sac_writes_demos_that_replay(tiny_sac_demos):
+    with np.load(tiny_sac_demos, allow_pickle=False) as f:
+        data = {k: f[k] for k in f.files}
+    meta = json.loads(str(data["meta"]))
+    assert meta["algo"] == "sac" and meta["num_episodes"] == 3 and meta["collect_args"]["exploration_noise"] == 0.2
+    assert data["obs"].shape == (150, 11) and data["actions"].shape == (150, 2) and data["actions"].dtype == np.float32
+    assert data["truncations"].sum() == 3 and not data["terminations"].any()  # Reacher ends only by its time limit
+    env = gym.make(CONTINUOUS_ARM_ENV)
+    obs, _ = env.reset(seed=int(data["episode_seeds"][0]))
+    total = 0.0
+    for t in range(int(data["episode_lengths"][0])):
+        np.testing.assert_array_equal(obs.astype(np.float32), data["obs"][t])
+        obs, reward, *_ = env.step(data["actions"][t])
+        total += float(reward)
+    assert total == pytest.approx(data["episode_returns"][0])
+    # the expert checkpoint holds the squashed Gaussian policy; its deterministic action made the demonstrations
+    policy, ckpt = collect_experts.load_expert(tiny_sac_demos.replace(".npz", ".pt"))
+    assert ckpt["algo"] == "sac" and isinstance(policy, collect_experts.GaussianActor)
+    with torch.no_grad():
+        np.testing.assert_allclose(policy.act(torch.as_tensor(data["obs"][:5])).numpy(), data["actions"][:5], atol=1e-6)
+
+
+def test_collect_sac_resumes_from_its_last_checkpoint(tmp_path):
+    common = ("--env-id", CONTINUOUS_ARM_ENV, "--algo", "sac", "--learning-starts", "100", "--checkpoint-freq", "200")
+    common += ("--eval-freq", "200", "--eval-episodes", "1", "--log-freq", "100", "--hidden-sizes", "16")
+    common += ("--num-episodes", "1")
+    first = ("--total-timesteps", "200", "--output", str(tmp_path / "a.npz"))
+    run_script("collect_experts.py", *common, *first, cwd=str(tmp_path))
+    (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
+    state = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)
+    assert {"temperature", "alpha_optimizer", "qf_target", "buffer"} <= set(state)
+    proc = run_script(
+        "collect_experts.py", *common, "--total-timesteps", "400", "--resume", run_dir, "--output", str(tmp_path / "b.npz")
+    )
+    assert "resumed" in proc.stdout and "at step 200" in proc.stdout
+    assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 400

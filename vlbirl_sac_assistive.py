@@ -1,0 +1,833 @@
+"""VLB-IRL with a SAC learner, for Assistive Gym (FeedingSawyer, BedBathingSawyer, ScratchItchSawyer, Sec. 5.2).
+
+Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui and Doshi). Read beside
+`ALGORITHM.md`, which fixes how this project reads the paper's equations. In short:
+
+- C_theta(s, a), the classifier, gives the "true" optimality p(O=1 | s, a) = sigmoid(C_theta(s, a)) (Eq. classifier).
+- R_phi(s, a) = N(mu, sigma^2) is the learned reward; a sample is r = mu + sigma * eps (reparameterisation).
+- q(O=1 | r) = sigmoid(r + gamma * V(s') - V(s)) (Eq. advantage_optimality), or sigmoid(r) with `--optimality reward`.
+- R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. objective, read with sigmoid(A) for the
+  paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
+- SAC learns on r from R_phi, recomputed at every update; the environment reward is only logged and evaluated.
+  V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), is SAC's soft value.
+- Assistive Gym (old `gym` 0.21 API, installed from GitHub: README, "Assistive Gym") is adapted to gymnasium; any
+  gymnasium continuous-control env works as well, e.g. the robot-arm task Reacher-v4, whose demonstrations ship.
+- Not in the paper: `--mean-coef` (on) pins the reward's free constant, `--ignore-terminations` (off) removes the
+  termination bias of a learned reward; the README ("Reward drift and termination bias") says why and what they do.
+
+    python vlbirl_sac_assistive.py --env-id FeedingSawyer-v1
+    python vlbirl_sac_assistive.py --env-id Reacher-v4
+"""
+
+import copy
+import json
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+
+@dataclass
+class Args:
+    env_id: str = "FeedingSawyer-v1"
+    """an Assistive Gym env (FeedingSawyer-v1, BedBathingSawyer-v1, ScratchItchSawyer-v1, ...) or a gymnasium id"""
+    expert_data: str | None = None
+    """the demonstration file (default: experts/{env_id}.npz), written by collect_experts.py"""
+    num_expert_episodes: int | None = None
+    """use only the first this many demonstration episodes (default: all)"""
+    total_timesteps: int = 1_000_000
+    """environment steps of the learner"""
+    seed: int = 1
+    """seed of torch, numpy, the env and its action space"""
+    exp_name: str = "vlbirl_sac"
+    """the experiment name, part of the run folder"""
+    runs_dir: str = "runs"
+    """where run folders runs/{env}__{exp}__{seed}__{time} are made"""
+    cuda: bool = False
+    """train on CUDA when it is available"""
+    torch_threads: int = 1
+    """torch CPU threads (one is fastest and steadiest for these small networks)"""
+    track: bool = False
+    """log to Weights & Biases (needs `pip install wandb`)"""
+    wandb_project_name: str = "vlbirl"
+    """the W&B project"""
+    capture_video: bool = False
+    """record the first episode of the final evaluation (needs `pip install moviepy`)"""
+    save_model: bool = False
+    """also save the last networks and optimizers (runs/.../final.pt); the best checkpoint is always saved"""
+
+    # VLB-IRL (ALGORITHM.md; Appendix tables for the reward and classifier networks)
+    optimality: Literal["advantage", "reward"] = "advantage"
+    """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
+    var_coef: float = 0.01
+    """lambda: weight of the Var(r) penalty of Eq. objective"""
+    ignore_terminations: bool = False
+    """bootstrap through env terminations in SAC and in q, as through a time limit: our addition, off (the
+    paper's) by default (README, "Reward drift and termination bias")"""
+    mean_coef: float = 0.1
+    """weight of an E[mu^2] penalty that pins the reward's free constant: our addition, 0 is the paper's objective
+    (README, "Reward drift and termination bias")"""
+    policy_reward: Literal["mean", "sample"] = "mean"
+    """the reward SAC learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
+    irl_hidden_sizes: tuple[int, ...] = (64, 64)
+    """hidden sizes of classifier and reward net (the paper's Assistive Gym tables: [64,64])"""
+    classifier_lr: float = 1e-3
+    """Adam learning rate of the classifier C_theta"""
+    reward_lr: float = 1e-3
+    """Adam learning rate of the reward network R_phi"""
+    irl_batch_size: int = 256
+    """expert and learner minibatch size of each classifier and reward update (each side)"""
+    irl_updates: int = 10
+    """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
+
+    # SAC learner (paper, Appendix table "learner policy for Assistive Gym")
+    rollout_steps: int = 1000
+    """environment steps per iteration of Algorithm 1 (lines 3-4)"""
+    gradient_steps: int = 1000
+    """SAC gradient steps per iteration (Algorithm 1, line 9)"""
+    learning_starts: int = 10_000
+    """steps of uniformly random actions before the first update"""
+    hidden_sizes: tuple[int, ...] = (512, 512)
+    """hidden layer sizes of actor and critics"""
+    learning_rate: float = 3e-4
+    """Adam learning rate of actor, critics and the entropy temperature"""
+    gamma: float = 0.97
+    """discount factor"""
+    tau: float = 0.005
+    """target network Polyak rate"""
+    batch_size: int = 256
+    """SAC minibatch size"""
+    buffer_size: int = 1_000_000
+    """replay buffer B capacity"""
+    alpha: float = 0.2
+    """entropy temperature, the initial one when --autotune"""
+    autotune: bool = True
+    """tune the temperature to keep the policy's entropy at --target-entropy (Haarnoja et al., 2018b)"""
+    target_entropy: float | None = None
+    """the entropy that autotuning aims at (default: -dim(A))"""
+    exploration_noise: float = 0.2
+    """std of Gaussian noise added to the policy's sampled actions in rollouts, in units of half the action range
+    (paper: action noise N(0, 0.2), on actions in [-1, 1]); 0 is plain SAC"""
+
+    # evaluation (paper, Sec. 5: best-return checkpoint, 50 test episodes)
+    eval_freq: int = 10_000
+    """evaluate the deterministic policy on the true reward every this many steps"""
+    eval_episodes: int = 10
+    """episodes per periodic evaluation (from the first demonstration episodes' reset seeds)"""
+    final_eval_episodes: int = 50
+    """episodes of the final evaluation of the best checkpoint"""
+
+
+def resolve_defaults(args: Args) -> Args:
+    args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
+    return args
+
+
+ASSISTIVE_TASKS = ("Feeding", "BedBathing", "ScratchItch", "Drinking", "Dressing", "ArmManipulation")
+ASSISTIVE_EPISODE_STEPS = 200  # every Assistive Gym episode lasts exactly this long
+ASSISTIVE_INSTALL = (
+    "install it as the README's \"Assistive Gym\" section says (gym 0.21, its authors' pybullet fork, then "
+    "`pip install --no-deps git+https://github.com/Healthcare-Robotics/assistive-gym.git`)"
+)
+
+
+class EnvError(RuntimeError):
+    """An env id that cannot be made here."""
+
+
+class AssistiveGymAdapter(gym.Env):
+    """An Assistive Gym env, written for the old `gym` 0.21 API, as a gymnasium env.
+
+    Old API: reset() returns only the observation, step() returns (obs, reward, done, info), seeding is env.seed().
+    Here: reset(seed=...) seeds through env.seed(); observations are float32 (Assistive Gym returns float64 under a
+    float32 space); and the fixed 200-step end, which Assistive Gym flags as `done`, is a truncation, never a
+    termination: it is a time limit, so the learner bootstraps through it. Assistive Gym has no terminal states."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, env, env_id: str, max_episode_steps: int = ASSISTIVE_EPISODE_STEPS):
+        self.env, self.max_episode_steps, self.elapsed_steps = env, max_episode_steps, 0
+        obs_space, act_space = env.observation_space, env.action_space
+        self.observation_space = gym.spaces.Box(
+            np.asarray(obs_space.low, np.float32), np.asarray(obs_space.high, np.float32), dtype=np.float32
+        )
+        self.action_space = gym.spaces.Box(
+            np.asarray(act_space.low, np.float32), np.asarray(act_space.high, np.float32), dtype=np.float32
+        )
+        self.spec = gym.envs.registration.EnvSpec(env_id, max_episode_steps=max_episode_steps)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.env.seed(seed)
+        self.elapsed_steps = 0
+        return np.asarray(self.env.reset(), dtype=np.float32), {}
+
+    def step(self, action):
+        obs, reward, done, info = self.env.step(np.asarray(action, dtype=np.float32))
+        self.elapsed_steps += 1
+        truncated = bool(done) or self.elapsed_steps >= self.max_episode_steps
+        return np.asarray(obs, dtype=np.float32), float(reward), False, truncated, dict(info)
+
+    def close(self):
+        self.env.close()
+
+
+def is_assistive(env_id: str) -> bool:
+    return env_id.removeprefix("assistive_gym:").startswith(ASSISTIVE_TASKS)
+
+
+def make_base_env(env_id: str, render_mode: str | None = None) -> gym.Env:
+    """A gymnasium env for a gymnasium id, or an Assistive Gym env through AssistiveGymAdapter."""
+    if not is_assistive(env_id):
+        return gym.make(env_id, render_mode=render_mode)
+    if render_mode is not None:
+        raise EnvError(f"--capture-video works with gymnasium envs only, not the Assistive Gym env {env_id}")
+    try:
+        import assistive_gym  # noqa: F401  (registers its envs with the old gym)
+        import gym as old_gym
+    except ImportError as e:
+        raise EnvError(f"{env_id} is an Assistive Gym env, and {e.name} is not installed: {ASSISTIVE_INSTALL}") from None
+    name = env_id.removeprefix("assistive_gym:")
+    return AssistiveGymAdapter(old_gym.make(f"assistive_gym:{name}"), name)
+
+
+def make_env(env_id: str, seed: int) -> gym.Env:
+    """One environment that records episode statistics; its action space is seeded too."""
+    env = make_base_env(env_id)
+    env = gym.wrappers.RecordEpisodeStatistics(env)
+    env.action_space.seed(seed)
+    return env
+
+
+def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
+    layers = []
+    for i in range(len(sizes) - 1):
+        layers += [nn.Linear(sizes[i], sizes[i + 1]), activation()]
+    return nn.Sequential(*layers[:-1])
+
+
+class Actor(nn.Module):
+    """pi_psi: squashed Gaussian policy a = scale * tanh(u) + bias, u ~ N(m(s), s(s)^2), bounded to the action box.
+    Called, it gives the deterministic action scale * tanh(m(s)) + bias (evaluation, demonstrations)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], low: np.ndarray, high: np.ndarray):
+        super().__init__()
+        self.trunk = nn.Sequential(mlp([obs_dim, *hidden]), nn.ReLU())
+        self.head = nn.Linear(hidden[-1], 2 * act_dim)  # mean and log std
+        self.register_buffer("action_scale", torch.as_tensor((high - low) / 2.0, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.as_tensor((high + low) / 2.0, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        mean, _ = self.head(self.trunk(obs)).chunk(2, -1)
+        return torch.tanh(mean) * self.action_scale + self.action_bias
+
+    def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action a ~ pi(. | s) and its log-density log pi(a | s), with the tanh's change of
+        variables: log pi(a|s) = log N(u; m, s^2) - sum log(scale (1 - tanh(u)^2))."""
+        mean, log_std = self.head(self.trunk(obs)).chunk(2, -1)
+        std = log_std.clamp(-5.0, 2.0).exp()
+        u = mean + std * torch.randn_like(mean)
+        log_prob = torch.distributions.Normal(mean, std).log_prob(u)
+        # log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u)), exact and finite for large |u|
+        log_prob = log_prob - 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u)) - torch.log(self.action_scale)
+        return torch.tanh(u) * self.action_scale + self.action_bias, log_prob.sum(-1)
+
+
+class EnsembleLinear(nn.Module):
+    """`n` independent linear layers applied in one batched matmul: x (n, B, in) -> (n, B, out)."""
+
+    def __init__(self, n: int, in_features: int, out_features: int):
+        super().__init__()
+        bound = 1.0 / math.sqrt(in_features)  # nn.Linear's default initialisation
+        self.weight = nn.Parameter(torch.empty(n, in_features, out_features).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(n, 1, out_features).uniform_(-bound, bound))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class TwinQ(nn.Module):
+    """SAC's two critics Q1, Q2 as one ensemble: returns (2, B)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        sizes = [obs_dim + act_dim, *hidden, 1]
+        self.layers = nn.ModuleList(EnsembleLinear(2, sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1))
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([obs, act], -1).expand(2, -1, -1)
+        for layer in self.layers[:-1]:
+            x = F.relu(layer(x))
+        return self.layers[-1](x).squeeze(-1)
+
+
+class Classifier(nn.Module):
+    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. classifier)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation=nn.LeakyReLU)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, act], -1)).squeeze(-1)
+
+
+class RewardNet(nn.Module):
+    """R_phi(s, a) = N(mu, sigma^2): returns (mu, log sigma), two heads on one LeakyReLU trunk."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+        super().__init__()
+        self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
+        self.head = nn.Linear(hidden[-1], 2)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, log_sigma = self.head(self.trunk(torch.cat([obs, act], -1))).unbind(-1)
+        return mu, log_sigma.clamp(-10.0, 2.0)
+
+    def sample(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """r = mu + sigma * eps, eps ~ N(0, 1) (the reparameterisation of Sec. 3.3); returns (r, mu, sigma)."""
+        mu, log_sigma = self(obs, act)
+        sigma = log_sigma.exp()
+        return mu + sigma * torch.randn_like(mu), mu, sigma
+
+
+class ReplayBuffer:
+    """B of Algorithm 1, and SAC's replay: (s, a, s', terminated) and the true reward, kept only for logging."""
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int, device: torch.device):
+        self.capacity, self.ptr, self.size = capacity, 0, 0
+        self.obs = torch.zeros(capacity, obs_dim, device=device)
+        self.next_obs = torch.zeros(capacity, obs_dim, device=device)
+        self.actions = torch.zeros(capacity, act_dim, device=device)
+        self.true_rewards = torch.zeros(capacity, device=device)
+        self.terminations = torch.zeros(capacity, device=device)
+
+    def add(self, obs, action, true_reward: float, next_obs, terminated: bool):
+        i = self.ptr
+        self.obs[i] = torch.as_tensor(obs)
+        self.actions[i] = torch.as_tensor(action)
+        self.true_rewards[i] = true_reward
+        self.next_obs[i] = torch.as_tensor(next_obs)
+        self.terminations[i] = float(terminated)
+        self.ptr = (self.ptr + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int):
+        idx = torch.randint(0, self.size, (batch_size,), device=self.obs.device)
+        return self.obs[idx], self.actions[idx], self.next_obs[idx], self.terminations[idx], self.true_rewards[idx]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Losses: small functions, so that tests can check each one against its closed form.
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def bernoulli_reverse_kl(q_logits: torch.Tensor, p_logits: torch.Tensor) -> torch.Tensor:
+    """KL(Bernoulli(q) || Bernoulli(p)) elementwise, from logits, through log-sigmoids (finite for q, p near 0 or 1)."""
+    q = torch.sigmoid(q_logits)
+    log_q, log_1mq = F.logsigmoid(q_logits), F.logsigmoid(-q_logits)
+    log_p, log_1mp = F.logsigmoid(p_logits), F.logsigmoid(-p_logits)
+    return q * (log_q - log_p) + (1.0 - q) * (log_1mq - log_1mp)
+
+
+def classifier_loss(expert_logits: torch.Tensor, learner_logits: torch.Tensor) -> torch.Tensor:
+    """Algorithm 1, line 7: binary logistic regression, expert pairs labelled 1, pairs from B labelled 0."""
+    logits = torch.cat([expert_logits, learner_logits])
+    labels = torch.cat([torch.ones_like(expert_logits), torch.zeros_like(learner_logits)])
+    return F.binary_cross_entropy_with_logits(logits, labels)
+
+
+def optimality_logits(
+    r: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, terminations: torch.Tensor, gamma: float, optimality: str
+) -> torch.Tensor:
+    """The logit of q(O=1 | r): r + gamma (1 - terminated) V(s') - V(s) (Eq. advantage_optimality) or r (Eq.
+    instant_reward_optimality). V is the learner's, and is held fixed here."""
+    if optimality == "reward":
+        return r
+    return r + gamma * (1.0 - terminations) * v_next.detach() - v.detach()
+
+
+def reward_loss(
+    reward_net: RewardNet,
+    obs: torch.Tensor,
+    actions: torch.Tensor,
+    p_logits: torch.Tensor,
+    v: torch.Tensor,
+    v_next: torch.Tensor,
+    terminations: torch.Tensor,
+    gamma: float,
+    var_coef: float,
+    optimality: str,
+    mean_coef: float = 0.0,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Algorithm 1, line 8, Eq. objective: mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
+
+    r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
+    closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
+    `mean_coef` > 0 adds mean_coef * E[mu^2], which is not in the paper (README, "Reward drift and termination bias")."""
+    r, mu, sigma = reward_net.sample(obs, actions)
+    q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
+    kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
+    var = sigma.pow(2).mean()
+    info = {"reverse_kl": kl, "reward_var": var, "q_mean": torch.sigmoid(q_logits).mean(), "mu": mu}
+    return kl + var_coef * var + mean_coef * mu.pow(2).mean(), info
+
+
+def irl_update(
+    classifier: Classifier,
+    reward_net: RewardNet,
+    classifier_optimizer: torch.optim.Optimizer,
+    reward_optimizer: torch.optim.Optimizer,
+    value,
+    expert_batch: tuple[torch.Tensor, ...],
+    learner_batch: tuple[torch.Tensor, ...],
+    args,
+) -> dict[str, torch.Tensor]:
+    """Algorithm 1, lines 7-8 on one expert and one learner minibatch, each (s, a, s', terminated); `value` is the
+    learner's V. Returns the figures to log, as tensors (read once an iteration, not at every update)."""
+    e_obs, e_actions, e_next_obs, e_terminations = expert_batch
+    l_obs, l_actions, l_next_obs, l_terminations = learner_batch
+    # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. classifier)
+    expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
+    c_loss = classifier_loss(expert_logits, learner_logits)
+    classifier_optimizer.zero_grad(set_to_none=True)
+    c_loss.backward()
+    classifier_optimizer.step()
+
+    # Algorithm 1, line 8: update R_phi by Eq. objective on the expert and the learner pairs together
+    obs, actions = torch.cat([e_obs, l_obs]), torch.cat([e_actions, l_actions])
+    next_obs, terminations = torch.cat([e_next_obs, l_next_obs]), torch.cat([e_terminations, l_terminations])
+    with torch.no_grad():
+        p_logits = classifier(obs, actions)
+        v, v_next = value(obs), value(next_obs)
+    r_loss, info = reward_loss(
+        reward_net, obs, actions, p_logits, v, v_next, terminations, args.gamma, args.var_coef, args.optimality, args.mean_coef
+    )
+    reward_optimizer.zero_grad(set_to_none=True)
+    r_loss.backward()
+    reward_optimizer.step()
+
+    mu, n_e = info["mu"].detach(), len(e_obs)
+    return {
+        "losses/classifier_loss": c_loss.detach(),
+        "losses/reward_loss": r_loss.detach(),
+        "irl/classifier_loss": c_loss.detach(),
+        "irl/expert_accuracy": (expert_logits > 0).float().mean(),
+        "irl/learner_accuracy": (learner_logits < 0).float().mean(),
+        "irl/reverse_kl": info["reverse_kl"].detach(),
+        "irl/reward_mean": mu.mean(),
+        "irl/reward_mean_expert": mu[:n_e].mean(),
+        "irl/reward_mean_learner": mu[n_e:].mean(),
+        "irl/reward_var": info["reward_var"].detach(),
+        "irl/q_mean": info["q_mean"].detach(),
+        "irl/p_mean": torch.sigmoid(p_logits).mean(),
+        "learner_mu": mu[n_e:],
+    }
+
+
+def sac_critic_loss(qf: TwinQ, obs, actions, target_q) -> torch.Tensor:
+    """Both critics regress on the one soft target: sum over the two of their mean squared errors."""
+    return F.mse_loss(qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
+
+
+def soft_value(actor: Actor, qf: TwinQ, obs: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """SAC's V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), one sample: the V of Eq.
+    advantage_optimality (with the online critics), and of the soft target (with the target critics)."""
+    actions, log_prob = actor.sample(obs)
+    return qf(obs, actions).min(0).values - alpha * log_prob
+
+
+def sac_actor_loss(actor: Actor, qf: TwinQ, obs: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The policy loss E[alpha log pi(a|s) - min_i Q_i(s, a)], a ~ pi reparameterised; also returns log pi(a|s)."""
+    actions, log_prob = actor.sample(obs)
+    return (alpha * log_prob - qf(obs, actions).min(0).values).mean(), log_prob
+
+
+def alpha_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: float) -> torch.Tensor:
+    """Temperature loss -alpha E[log pi(a|s) + target entropy]: alpha rises while the policy's entropy
+    -E[log pi] is below the target, and falls while it is above."""
+    return -(log_alpha.exp() * (log_prob.detach() + target_entropy)).mean()
+
+
+@torch.no_grad()
+def learned_reward(reward_net: RewardNet, obs, actions, policy_reward: str) -> torch.Tensor:
+    """The reward SAC sees (Algorithm 1, line 9): R_phi's mean, or a reparameterised sample, never the env's."""
+    if policy_reward == "mean":
+        return reward_net(obs, actions)[0]
+    return reward_net.sample(obs, actions)[0]
+
+
+@torch.no_grad()
+def sac_target(reward_net: RewardNet, actor: Actor, qf_target: TwinQ, alpha, obs, actions, next_obs, terminations, args):
+    """Soft target r + gamma (1 - terminated) V'(s'), V' the soft value under the target critics, with r from R_phi
+    recomputed now (R_phi moves between the step and the update) and never the environment's reward."""
+    rewards = learned_reward(reward_net, obs, actions, args.policy_reward)
+    return rewards + args.gamma * (1.0 - terminations) * soft_value(actor, qf_target, next_obs, alpha)
+
+
+def pearson(x: torch.Tensor, y: torch.Tensor) -> float:
+    """Pearson correlation; NaN where either side is constant (InvertedPendulum's reward is always 1)."""
+    x, y = x - x.mean(), y - y.mean()
+    norm = x.norm() * y.norm()
+    return float((x * y).sum() / norm) if norm > 0 else math.nan
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Demonstrations and evaluation
+# ---------------------------------------------------------------------------------------------------------------
+
+DEMO_KEYS = (
+    "obs",
+    "actions",
+    "next_obs",
+    "rewards",
+    "terminations",
+    "truncations",
+    "episode_returns",
+    "episode_lengths",
+    "episode_seeds",
+)
+
+
+class DemoError(ValueError):
+    """A demonstration file that is missing, unreadable or does not fit the environment."""
+
+
+def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None) -> dict[str, np.ndarray]:
+    """Read and check a demonstration file of collect_experts.py; keep its first `num_episodes` episodes."""
+    env_id = env.spec.id if env.spec else "ENV"
+    if not os.path.exists(path):
+        raise DemoError(
+            f"no demonstrations at {path}; make them with "
+            f"`python collect_experts.py --env-id {env_id} --algo sac --output {path}`"
+        )
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            data = {k: f[k] for k in f.files}
+    except Exception as e:
+        raise DemoError(f"{path} is not a readable demonstration file (.npz of collect_experts.py): {e}") from None
+    missing = [k for k in DEMO_KEYS if k not in data]
+    if missing:
+        raise DemoError(f"{path} is not a demonstration file of collect_experts.py: it lacks {', '.join(missing)}")
+    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+    if data["obs"].shape[1:] != obs_shape or data["actions"].shape[1:] != act_shape:
+        raise DemoError(
+            f"{path} holds observations of shape {data['obs'].shape[1:]} and actions of shape {data['actions'].shape[1:]}, "
+            f"but {env_id} has observations of shape {obs_shape} and actions of shape {act_shape}; "
+            f"use the demonstrations of this env (--expert-data) or its --env-id"
+        )
+    lengths = data["episode_lengths"]
+    if lengths.sum() != len(data["obs"]):
+        raise DemoError(f"{path} is inconsistent: episode_lengths add up to {lengths.sum()}, not {len(data['obs'])} rows")
+    if num_episodes is not None:
+        if not 1 <= num_episodes <= len(lengths):
+            raise DemoError(f"--num-expert-episodes {num_episodes}: {path} holds {len(lengths)} episodes")
+        rows = int(lengths[:num_episodes].sum())
+        for k in ("obs", "actions", "next_obs", "rewards", "terminations", "truncations"):
+            data[k] = data[k][:rows]
+    return data
+
+
+@torch.no_grad()
+def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """True undiscounted return of one episode from each reset seed (the action space seeded by it too), with the
+    actions act(obs, env), and the episode's task success: Assistive Gym's info["task_success"] at its last step,
+    NaN for an env that reports none. With a video folder, the first episode is recorded."""
+    env = make_base_env(env_id, render_mode="rgb_array" if video_folder else None)
+    if video_folder:
+        env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
+    returns, successes = [], []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        done, ret = False, 0.0
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(act(obs, env))
+            ret += float(reward)
+            done = terminated or truncated
+        returns.append(ret)
+        successes.append(float(info.get("task_success", math.nan)))
+    env.close()
+    return np.array(returns), np.array(successes)
+
+
+def evaluate(actor: Actor, env_id: str, seeds: list[int], device: torch.device, video_folder: str | None = None):
+    """True return and task success of the deterministic policy, one episode from each reset seed."""
+    return episode_returns(
+        env_id,
+        seeds,
+        lambda obs, env: actor(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy(),
+        video_folder,
+    )
+
+
+def random_policy_returns(env_id: str, seeds: list[int]) -> np.ndarray:
+    """True return of uniformly random actions from the same starts: the 0 of the normalized score."""
+    return episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample())[0]
+
+
+def new_run_dir(args: Args) -> tuple[str, str]:
+    """A fresh runs/{env}__{exp}__{seed}__{time} folder; an existing one is never reused."""
+    stamp = int(time.time())
+    while os.path.exists(os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")):
+        stamp += 1
+    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}"
+    path = os.path.join(args.runs_dir, run_name)
+    os.makedirs(path)
+    return run_name, path
+
+
+def fail(message: str):
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+if __name__ == "__main__":
+    args = resolve_defaults(tyro.cli(Args))
+    if not 0 <= args.learning_starts < args.total_timesteps:
+        fail(f"--learning-starts {args.learning_starts} must be at least 0 and below --total-timesteps {args.total_timesteps}")
+    if min(args.irl_updates, args.gradient_steps, args.rollout_steps, args.eval_episodes, args.final_eval_episodes) < 1:
+        fail("--irl-updates, --gradient-steps, --rollout-steps, --eval-episodes and --final-eval-episodes must be >= 1")
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    try:
+        env = make_env(args.env_id, args.seed)
+    except EnvError as e:
+        fail(str(e))
+    except gym.error.Error as e:
+        fail(f"cannot make --env-id {args.env_id}: {e}")
+    if not isinstance(env.action_space, gym.spaces.Box):
+        fail(f"{args.env_id} has a {type(env.action_space).__name__} action space; SAC needs a Box: use vlbirl_ppo.py")
+    try:
+        demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
+    except DemoError as e:
+        fail(str(e))
+    if args.capture_video and is_assistive(args.env_id):
+        fail(f"--capture-video works with gymnasium envs only, not the Assistive Gym env {args.env_id}")
+    if args.capture_video:
+        try:
+            import moviepy  # noqa: F401  (gymnasium's RecordVideo writes through it)
+        except ImportError:
+            fail("--capture-video needs moviepy: `pip install moviepy`")
+
+    run_name, run_dir = new_run_dir(args)
+    if args.track:
+        try:
+            import wandb
+        except ImportError:
+            fail("--track needs wandb: `pip install wandb`")
+        wandb.init(project=args.wandb_project_name, sync_tensorboard=True, config=vars(args), name=run_name, save_code=True)
+    writer = SummaryWriter(run_dir)
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+
+    obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
+    low, high = env.action_space.low, env.action_space.high
+    action_low, action_high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
+
+    # Algorithm 1, line 1: initialise the learner policy, the buffer B, the classifier and the reward function
+    actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
+    qf = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
+    qf_target = copy.deepcopy(qf)
+    actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate)
+    qf_optimizer = torch.optim.Adam(qf.parameters(), lr=args.learning_rate)
+    # the entropy temperature alpha = exp(log_alpha), tuned towards the target entropy (or fixed)
+    log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=args.autotune)
+    alpha_optimizer = torch.optim.Adam([log_alpha], lr=args.learning_rate)
+    target_entropy = -float(act_dim) if args.target_entropy is None else args.target_entropy
+    rb = ReplayBuffer(min(args.buffer_size, args.total_timesteps), obs_dim, act_dim, device)
+    classifier = Classifier(obs_dim, act_dim, args.irl_hidden_sizes).to(device)
+    reward_net = RewardNet(obs_dim, act_dim, args.irl_hidden_sizes).to(device)
+    classifier_optimizer = torch.optim.Adam(classifier.parameters(), lr=args.classifier_lr)
+    reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
+
+    expert = {k: torch.as_tensor(demos[k], dtype=torch.float32, device=device) for k in ("obs", "actions", "next_obs")}
+    expert["terminations"] = torch.as_tensor(demos["terminations"], dtype=torch.float32, device=device)
+    if args.ignore_terminations:
+        expert["terminations"].zero_()
+    num_expert = len(expert["obs"])
+
+    def value(obs: torch.Tensor) -> torch.Tensor:
+        """SAC's soft V(s) = min(Q1, Q2)(s, a) - alpha log pi(a|s), a ~ pi, the V of Eq. advantage_optimality."""
+        return soft_value(actor, qf, obs, log_alpha.exp())
+
+    def checkpoint(step: int) -> dict:
+        """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
+        nets = dict(actor=actor, qf=qf, qf_target=qf_target, classifier=classifier, reward_net=reward_net)
+        return {
+            **{k: copy.deepcopy(m.state_dict()) for k, m in nets.items()},
+            "log_alpha": log_alpha.detach().clone(),
+            "global_step": step,
+            "args": asdict(args),
+        }
+
+    # Evaluation starts: the demonstrations' reset seeds (so that ILE compares the same starts), then fresh ones.
+    demo_seeds = [int(s) for s in demos["episode_seeds"]]
+    final_seeds = demo_seeds[: args.final_eval_episodes]
+    final_seeds += list(range(max(demo_seeds) + 1, max(demo_seeds) + 1 + args.final_eval_episodes - len(final_seeds)))
+    eval_seeds = final_seeds[: args.eval_episodes]
+    expert_returns = demos["episode_returns"].astype(np.float64)
+
+    def ile(returns: np.ndarray) -> float:
+        """Inverse Learning Error ||V^piE - V^piL||_2 over the starts shared with the demonstrations."""
+        n = min(len(returns), len(expert_returns))
+        return float(np.linalg.norm(expert_returns[:n] - returns[:n]))
+
+    best_return, best = -math.inf, checkpoint(0)
+    next_eval = args.eval_freq
+    obs, _ = env.reset(seed=args.seed)
+    start_time = time.time()
+    global_step = 0
+    while global_step < args.total_timesteps:  # Algorithm 1, line 2: for each iteration
+        # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi (a sample, plus the paper's action noise)
+        for _ in range(min(args.rollout_steps, args.total_timesteps - global_step)):
+            if global_step < args.learning_starts:
+                action = env.action_space.sample()
+            else:
+                with torch.no_grad():
+                    a, _ = actor.sample(torch.as_tensor(obs, dtype=torch.float32, device=device))
+                    noise = torch.randn_like(a) * args.exploration_noise * actor.action_scale
+                    action = (a + noise).clamp(action_low, action_high).cpu().numpy()
+            next_obs, true_reward, terminated, truncated, info = env.step(action)
+            # terminated ends bootstrapping; truncated (time limit) does not, and next_obs is the real s'
+            rb.add(obs, action, float(true_reward), next_obs, terminated and not args.ignore_terminations)
+            obs = next_obs
+            global_step += 1
+            if terminated or truncated:
+                writer.add_scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
+                writer.add_scalar("charts/episodic_length", int(info["episode"]["l"]), global_step)
+                if "task_success" in info:  # Assistive Gym's count of the goal reached
+                    writer.add_scalar("charts/task_success", float(info["task_success"]), global_step)
+                obs, _ = env.reset()
+        if global_step < args.learning_starts:
+            continue
+
+        for _ in range(args.irl_updates):
+            # Algorithm 1, line 5: a random minibatch of learner pairs from B
+            l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
+            # Algorithm 1, line 6: a random minibatch of expert pairs
+            idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
+            expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
+            # Algorithm 1, lines 7-8: a classifier step and a reward step
+            irl_info = irl_update(
+                classifier,
+                reward_net,
+                classifier_optimizer,
+                reward_optimizer,
+                value,
+                expert_batch,
+                (l_obs, l_actions, l_next_obs, l_terminations),
+                args,
+            )
+
+        # Algorithm 1, line 9: update pi_psi by SAC on the learned reward, recomputed from R_phi at each step
+        for _ in range(args.gradient_steps):
+            b_obs, b_actions, b_next_obs, b_terminations, _ = rb.sample(args.batch_size)
+            alpha = log_alpha.detach().exp()
+            target_q = sac_target(reward_net, actor, qf_target, alpha, b_obs, b_actions, b_next_obs, b_terminations, args)
+            qf_loss = sac_critic_loss(qf, b_obs, b_actions, target_q)
+            qf_optimizer.zero_grad(set_to_none=True)
+            qf_loss.backward()
+            qf_optimizer.step()
+            actor_loss, log_prob = sac_actor_loss(actor, qf, b_obs, alpha)
+            actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            actor_optimizer.step()
+            if args.autotune:
+                a_loss = alpha_loss(log_alpha, log_prob, target_entropy)
+                alpha_optimizer.zero_grad(set_to_none=True)
+                a_loss.backward()
+                alpha_optimizer.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(list(qf_target.parameters()), list(qf.parameters()), args.tau)
+
+        # once an iteration: the last updates' figures
+        metrics = {k: float(v) for k, v in irl_info.items() if k != "learner_mu"}
+        metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"], l_true_rewards)
+        metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
+        metrics["losses/alpha"], metrics["losses/entropy"] = log_alpha.exp().item(), -log_prob.mean().item()
+        if args.autotune:
+            metrics["losses/alpha_loss"] = a_loss.item()
+        metrics["charts/SPS"] = global_step / (time.time() - start_time)
+        for key, val in metrics.items():
+            writer.add_scalar(key, val, global_step)
+
+        if global_step >= next_eval or global_step >= args.total_timesteps:
+            next_eval += args.eval_freq
+            returns, successes = evaluate(actor, args.env_id, eval_seeds, device)
+            writer.add_scalar("eval/return_mean", returns.mean(), global_step)
+            writer.add_scalar("eval/return_std", returns.std(), global_step)
+            writer.add_scalar("eval/ile", ile(returns), global_step)
+            if not np.isnan(successes).all():
+                writer.add_scalar("eval/task_success", successes.mean(), global_step)
+            print(
+                f"step {global_step:>8d}  eval return {returns.mean():9.2f} +- {returns.std():7.2f}  "
+                f"SPS {metrics['charts/SPS']:5.0f}  classifier acc E/L {metrics['irl/expert_accuracy']:.2f}/"
+                f"{metrics['irl/learner_accuracy']:.2f}  reward-true corr {metrics['irl/reward_true_corr']:+.2f}",
+                flush=True,
+            )
+            if returns.mean() > best_return:  # the paper keeps each seed's best-return model
+                best_return, best = float(returns.mean()), checkpoint(global_step)
+                torch.save(best, os.path.join(run_dir, "best.pt"))
+    sps = global_step / (time.time() - start_time)
+    if args.save_model:
+        final = checkpoint(global_step)
+        final.update(
+            actor_optimizer=actor_optimizer.state_dict(),
+            qf_optimizer=qf_optimizer.state_dict(),
+            alpha_optimizer=alpha_optimizer.state_dict(),
+            classifier_optimizer=classifier_optimizer.state_dict(),
+            reward_optimizer=reward_optimizer.state_dict(),
+        )
+        torch.save(final, os.path.join(run_dir, "final.pt"))
+
+    # Final evaluation of the best checkpoint (paper, Sec. 5): 50 episodes from the demonstrations' starts
+    actor.load_state_dict(best["actor"])
+    video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
+    returns, successes = evaluate(actor, args.env_id, final_seeds, device, video_folder)
+    random_returns = random_policy_returns(args.env_id, final_seeds)
+    expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())
+    summary = {
+        "env_id": args.env_id,
+        "seed": args.seed,
+        "total_timesteps": args.total_timesteps,
+        "eval_return_mean": float(returns.mean()),
+        "eval_return_std": float(returns.std()),
+        "best_eval_return": best_return,
+        "best_step": best["global_step"],
+        "expert_return_mean": expert_mean,
+        "expert_return_std": float(expert_returns.std()),
+        "random_return_mean": random_mean,
+        "normalized_score": (float(returns.mean()) - random_mean) / (expert_mean - random_mean),
+        "ile": ile(returns),
+        "ile_episodes": min(len(returns), len(expert_returns)),
+        "final_eval_episodes": len(returns),
+        # Assistive Gym's goal: the share of final-evaluation episodes that reached it (None: the env reports none)
+        "task_success_mean": None if np.isnan(successes).all() else float(successes.mean()),
+        "sps": sps,
+        "wall_time_s": time.time() - start_time,
+        "args": asdict(args),
+    }
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    writer.close()
+    env.close()
+    print(f"run folder: {run_dir}")
+    for key, val in summary.items():
+        if key != "args":
+            print(f"{key}: {val}")
