@@ -46,6 +46,9 @@ class Args:
     """demonstration episodes to record (default: 25, sac 50 as in the paper's Assistive Gym experiments)"""
     output: str | None = None
     """the demonstration file (default: experts/{env_id}.npz); the expert checkpoint goes beside it as .pt"""
+    compact: bool = False
+    """store next_obs only as each episode's final observation (final_obs): the rest is obs shifted within an
+    episode, so the file is about half as large (README, "Demonstration files"); the VLB-IRL scripts read both"""
     from_checkpoint: str | None = None
     """record demonstrations from this expert checkpoint (.pt) instead of training"""
     resume: str | None = None
@@ -124,6 +127,9 @@ class Args:
     """gradient norm clip"""
     normalize_obs: bool | None = None
     """normalise observations by running statistics, kept in the checkpoint (default: on for continuous actions)"""
+    normalize_reward: bool | None = None
+    """scale the rewards of the value targets by a running std of the discounted return, as RL Zoo's PPO MuJoCo
+    experts do (default: on for continuous actions); episode returns and demonstrations keep the true reward"""
 
 
 ALGO_DEFAULTS = {
@@ -689,12 +695,16 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
         vectorization_mode="sync",
         vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
     )
-    envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)
-    envs.action_space.seed(args.seed)
+    envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)  # inside the reward scaling: true episode returns
     single_env = gym.make(args.env_id)  # for the spaces the checkpoint records
     discrete = isinstance(envs.single_action_space, gym.spaces.Discrete)
     if args.normalize_obs is None:
         args.normalize_obs = not discrete
+    if args.normalize_reward is None:
+        args.normalize_reward = not discrete
+    if args.normalize_reward:
+        envs = gym.wrappers.vector.NormalizeReward(envs, gamma=args.gamma)
+    envs.action_space.seed(args.seed)
     obs_dim = int(np.prod(envs.single_observation_space.shape))
     act_dim = int(envs.single_action_space.n) if discrete else int(np.prod(envs.single_action_space.shape))
     agent = ActorCritic(obs_dim, act_dim, args.hidden_sizes, discrete, args.normalize_obs).to(device)
@@ -711,6 +721,9 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
         state = torch.load(resume_path, map_location=device, weights_only=True)
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
+        if args.normalize_reward:
+            rms = envs.return_rms
+            rms.mean, rms.var, rms.count = (state["return_rms"][k].double().numpy() for k in ("mean", "var", "count"))
         start_step, time_before = state["global_step"], state["wall_time_s"]
         best_return = best_so_far(best_path, state["best_return"])
         print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
@@ -811,6 +824,9 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
                 "best_return": best_return,
                 "wall_time_s": time_before + time.time() - start_time,
             }
+            if args.normalize_reward:
+                rms = envs.return_rms
+                state["return_rms"] = {k: torch.as_tensor(getattr(rms, k)) for k in ("mean", "var", "count")}
             save_atomic(state, resume_path)
     print(f"trained steps {start_step}-{global_step} at SPS {(global_step - start_step) / (time.time() - start_time):.0f}")
     envs.close()
@@ -910,11 +926,14 @@ if __name__ == "__main__":
         "training_steps": ckpt["training_steps"],
         "training_wall_time_s": ckpt["wall_time_s"],
         "num_episodes": args.num_episodes,
+        "layout": "compact" if args.compact else "full",
         "deterministic": True,
         "checkpoint": os.path.basename(ckpt_out),
         "versions": library_versions(),
         "collect_args": asdict(args),
     }
+    if args.compact:  # the last next_obs of each episode; the others are the next row's obs
+        demos["final_obs"] = demos.pop("next_obs")[np.cumsum(demos["episode_lengths"]) - 1]
     os.makedirs(os.path.dirname(output) or ".", exist_ok=True)
     np.savez_compressed(output, **demos, meta=np.array(json.dumps(meta)))
     if os.path.abspath(checkpoint_path) != os.path.abspath(ckpt_out):

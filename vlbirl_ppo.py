@@ -401,10 +401,9 @@ def pearson(x: torch.Tensor, y: torch.Tensor) -> float:
 # Demonstrations and evaluation
 # ---------------------------------------------------------------------------------------------------------------
 
-DEMO_KEYS = (
+DEMO_KEYS = (  # and next_obs, or in the compact layout final_obs (README, "Demonstration files")
     "obs",
     "actions",
-    "next_obs",
     "rewards",
     "terminations",
     "truncations",
@@ -416,6 +415,14 @@ DEMO_KEYS = (
 
 class DemoError(ValueError):
     """A demonstration file that is missing, unreadable or does not fit the environment."""
+
+
+def expand_next_obs(obs: np.ndarray, final_obs: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """next_obs of the compact layout: obs shifted by one row within each episode, then the episode's final_obs."""
+    next_obs = np.empty_like(obs)
+    next_obs[:-1] = obs[1:]
+    next_obs[np.cumsum(lengths) - 1] = final_obs
+    return next_obs
 
 
 def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None) -> dict[str, np.ndarray]:
@@ -431,7 +438,7 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
             data = {k: f[k] for k in f.files}
     except Exception as e:
         raise DemoError(f"{path} is not a readable demonstration file (.npz of collect_experts.py): {e}") from None
-    missing = [k for k in DEMO_KEYS if k not in data]
+    missing = [k for k in DEMO_KEYS if k not in data] + ([] if {"next_obs", "final_obs"} & set(data) else ["next_obs"])
     if missing:
         raise DemoError(f"{path} is not a demonstration file of collect_experts.py: it lacks {', '.join(missing)}")
     obs_shape, n_actions = env.observation_space.shape, int(env.action_space.n)
@@ -446,6 +453,10 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
     lengths = data["episode_lengths"]
     if lengths.sum() != len(data["obs"]):
         raise DemoError(f"{path} is inconsistent: episode_lengths add up to {lengths.sum()}, not {len(data['obs'])} rows")
+    if "next_obs" not in data:
+        if data["final_obs"].shape != (len(lengths), *obs_shape):
+            raise DemoError(f"{path} is inconsistent: final_obs has shape {data['final_obs'].shape}, not one row per episode")
+        data["next_obs"] = expand_next_obs(data["obs"], data["final_obs"], lengths)
     if num_episodes is not None:
         if not 1 <= num_episodes <= len(lengths):
             raise DemoError(f"--num-expert-episodes {num_episodes}: {path} holds {len(lengths)} episodes")

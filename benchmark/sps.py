@@ -1,7 +1,7 @@
 """Benchmark (not a test): the cost of the IRL part of each VLB-IRL script, as the ratio of its SPS to the SPS of the
 same learner without IRL (collect_experts.py) on the same env, network sizes and budget, in the same run.
 
-    python benchmark/sps.py                 # TD3 on Hopper-v4 and PPO on LunarLander-v3
+    python benchmark/sps.py                 # TD3 on Hopper-v4, SAC on Reacher-v4, PPO on LunarLander-v3
 
 Each VLB-IRL run learns from the one-episode demonstrations that the plain run before it just recorded: only the
 speed is measured here, not what is learned.
@@ -28,6 +28,12 @@ class Args:
     """env steps of each TD3 run"""
     td3_learning_starts: int = 5_000
     """random steps of each TD3 run before the first update"""
+    sac_env: str = "Reacher-v4"
+    """environment of the SAC comparison"""
+    sac_steps: int = 10_000
+    """env steps of each SAC run"""
+    sac_learning_starts: int = 5_000
+    """random steps of each SAC run before the first update"""
     ppo_env: str = "LunarLander-v3"
     """environment of the PPO comparison"""
     ppo_steps: int = 102_400
@@ -49,48 +55,33 @@ def irl_sps(stdout: str) -> float:
         return json.load(f)["sps"]
 
 
+def off_policy_row(learner: str, script: str, env_id: str, steps: int, starts: int, plain_flags: list[str], tmp: str):
+    """One plain and one VLB-IRL run of an off-policy learner, with the same settings: a table row."""
+    runs, demos = os.path.join(tmp, "runs"), os.path.join(tmp, f"{learner}.npz")
+    common = ["--env-id", env_id, "--total-timesteps", str(steps), "--learning-starts", str(starts)]
+    common += ["--eval-freq", str(steps), "--eval-episodes", "1"]
+    plain = run(
+        ["collect_experts.py", *common, *plain_flags, "--num-episodes", "1", "--output", demos, "--runs-dir", runs], ROOT
+    )
+    # the VLB-IRL run learns from the plain run's own expert, one episode
+    irl = run([script, *common, "--expert-data", demos, "--final-eval-episodes", "1", "--runs-dir", runs], ROOT)
+    return learner, env_id, steps, float(re.search(r"at SPS (\d+)", plain).group(1)), irl_sps(irl)
+
+
 if __name__ == "__main__":
     args = tyro.cli(Args)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         runs = os.path.join(tmp, "runs")
         # TD3: the paper's [400, 300] and lr 1e-3 in both, one gradient step per env step after learning_starts
-        steps, starts = str(args.td3_steps), str(args.td3_learning_starts)
-        common = [
-            "--env-id",
-            args.td3_env,
-            "--total-timesteps",
-            steps,
-            "--learning-starts",
-            starts,
-            "--eval-freq",
-            steps,
-            "--eval-episodes",
-            "1",
-        ]
-        plain = run(
-            [
-                "collect_experts.py",
-                *common,
-                "--algo",
-                "td3",
-                "--hidden-sizes",
-                "400",
-                "300",
-                "--learning-rate",
-                "1e-3",
-                "--num-episodes",
-                "1",
-                "--output",
-                os.path.join(tmp, "td3.npz"),
-                "--runs-dir",
-                runs,
-            ],
-            ROOT,
+        td3 = ["--algo", "td3", "--hidden-sizes", "400", "300", "--learning-rate", "1e-3"]
+        rows.append(off_policy_row("TD3", "vlbirl_td3.py", args.td3_env, args.td3_steps, args.td3_learning_starts, td3, tmp))
+        # SAC: the paper's Assistive Gym settings in both ([512, 512], lr 3e-4, gamma 0.97, action noise 0.2)
+        sac = ["--algo", "sac", "--hidden-sizes", "512", "512", "--learning-rate", "3e-4", "--gamma", "0.97"]
+        sac += ["--exploration-noise", "0.2"]
+        rows.append(
+            off_policy_row("SAC", "vlbirl_sac_assistive.py", args.sac_env, args.sac_steps, args.sac_learning_starts, sac, tmp)
         )
-        demos = ["--expert-data", os.path.join(tmp, "td3.npz")]  # the plain run's own expert, one episode
-        irl = run(["vlbirl_td3.py", *common, *demos, "--final-eval-episodes", "1", "--runs-dir", runs], ROOT)
-        rows.append(("TD3", args.td3_env, args.td3_steps, float(re.search(r"at SPS (\d+)", plain).group(1)), irl_sps(irl)))
         # PPO: vlbirl_ppo.py's learner settings in both (8 envs x 256 steps, 10 epochs, minibatch 100, [64, 64])
         steps = str(args.ppo_steps)
         common = ["--env-id", args.ppo_env, "--total-timesteps", steps, "--eval-freq", steps, "--eval-episodes", "1"]

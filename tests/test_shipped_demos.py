@@ -1,0 +1,99 @@
+"""Every demonstration file shipped in experts/: it loads as the scripts load it, its arrays fit its env, its expert
+checkpoint loads safely, and its first episode replays from the stored seed and actions to the stored return."""
+
+import glob
+import json
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from conftest import ROOT, TINY_ENV, run_script
+
+import vlbirl_td3
+
+SHIPPED = sorted(glob.glob(os.path.join(ROOT, "experts", "*.npz")))
+
+
+def read(path: str) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def test_demonstrations_are_shipped():
+    names = {os.path.basename(p) for p in SHIPPED}
+    assert {"Hopper-v4.npz", "LunarLander-v3.npz", "LunarLander-v3-noisy.npz", "Reacher-v4.npz"} <= names
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=os.path.basename)
+def test_shipped_demos_fit_their_env_and_replay(path):
+    assert os.path.getsize(path) < 5 * 2**20, "shipped demonstration files stay under 5 MB"
+    raw = read(path)
+    meta = json.loads(str(raw["meta"]))
+    env = gym.make(meta["env_id"])
+    discrete = isinstance(env.action_space, gym.spaces.Discrete)
+    data = vlbirl_td3.load_demonstrations(path, env) if not discrete else None
+    if discrete:  # the TD3 loader checks Box actions; for a Discrete env check the arrays here
+        data = raw
+        assert data["actions"].dtype == np.int64 and data["actions"].ndim == 1
+        assert data["actions"].max() < env.action_space.n
+    else:
+        assert data["actions"].dtype == np.float32 and data["actions"].shape[1:] == env.action_space.shape
+    n, e = len(data["obs"]), len(data["episode_lengths"])
+    assert data["obs"].shape == (n, *env.observation_space.shape) and data["obs"].dtype == np.float32
+    assert data["next_obs"].shape == data["obs"].shape if "next_obs" in data else data["final_obs"].shape[0] == e
+    for key in ("rewards", "terminations", "truncations"):
+        assert data[key].shape == (n,), key
+    assert data["episode_lengths"].sum() == n and data["episode_returns"].shape == data["episode_seeds"].shape == (e,)
+    assert e == meta["num_episodes"] >= 25
+    # each episode ends exactly once, at its last row
+    ends = np.cumsum(data["episode_lengths"]) - 1
+    done = data["terminations"] | data["truncations"]
+    assert done[ends].all() and done.sum() == e
+
+    ckpt = torch.load(os.path.splitext(path)[0] + ".pt", map_location="cpu", weights_only=True)
+    assert ckpt["env_id"] == meta["env_id"] and ckpt["algo"] == meta["algo"]
+
+    obs, _ = env.reset(seed=int(data["episode_seeds"][0]))
+    total = 0.0
+    for t in range(int(data["episode_lengths"][0])):
+        np.testing.assert_array_equal(obs.astype(np.float32), data["obs"][t])
+        obs, reward, terminated, truncated, _ = env.step(data["actions"][t])
+        total += float(reward)
+    np.testing.assert_array_equal(obs.astype(np.float32), vlbirl_td3.expand_next_obs(*compact(data))[ends[0]])
+    assert total == pytest.approx(float(data["episode_returns"][0]), rel=1e-6, abs=1e-6)
+    assert float(data["rewards"][: data["episode_lengths"][0]].sum()) == pytest.approx(total, rel=1e-4, abs=1e-3)
+
+
+def compact(data: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(obs, final_obs, lengths) of either layout."""
+    lengths = data["episode_lengths"]
+    final = data["final_obs"] if "final_obs" in data else data["next_obs"][np.cumsum(lengths) - 1]
+    return data["obs"], final, lengths
+
+
+def test_compact_layout_loads_as_the_full_one(tiny_demos, tmp_path):
+    out = str(tmp_path / "compact.npz")
+    ckpt = tiny_demos.replace(".npz", ".pt")
+    flags = ("--from-checkpoint", ckpt, "--num-episodes", "3", "--compact", "--output", out)
+    run_script("collect_experts.py", "--env-id", TINY_ENV, *flags)
+    stored = read(out)
+    assert "next_obs" not in stored and stored["final_obs"].shape == (3, 4)
+    assert json.loads(str(stored["meta"]))["layout"] == "compact"
+    env = gym.make(TINY_ENV)
+    full, small = vlbirl_td3.load_demonstrations(tiny_demos, env), vlbirl_td3.load_demonstrations(out, env)
+    for key in ("obs", "actions", "next_obs", "terminations", "truncations"):
+        np.testing.assert_array_equal(full[key], small[key])
+    # and with fewer episodes kept
+    first = vlbirl_td3.load_demonstrations(out, env, num_episodes=2)
+    np.testing.assert_array_equal(first["next_obs"], full["next_obs"][: len(first["obs"])])
+
+
+def test_compact_file_with_a_wrong_final_obs_is_refused(tmp_path, tiny_demos):
+    data = read(tiny_demos)
+    data["final_obs"] = data.pop("next_obs")[:2]  # 3 episodes, 2 rows
+    path = str(tmp_path / "bad.npz")
+    np.savez(path, **data)
+    with pytest.raises(vlbirl_td3.DemoError, match="final_obs has shape"):
+        vlbirl_td3.load_demonstrations(path, gym.make(TINY_ENV))
