@@ -298,3 +298,29 @@ def test_collect_sac_resumes_from_its_last_checkpoint(tmp_path):
     )
     assert "resumed" in proc.stdout and "at step 200" in proc.stdout
     assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 400
+
+
+def test_runs_on_the_shipped_reacher_demos(tmp_path):
+    """`python vlbirl_sac_assistive.py --env-id Reacher-v4` on a fresh clone: the shipped demos, a short budget."""
+    runs = tmp_path / "runs"
+    proc = run_script("vlbirl_sac_assistive.py", *TINY_SAC, "--runs-dir", str(runs))
+    assert "normalized_score: " in proc.stdout
+    (run_dir,) = glob.glob(str(runs / "*"))
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["args"]["expert_data"] == f"experts/{CONTINUOUS_ARM_ENV}.npz" and summary["ile_episodes"] == 4
+
+
+def test_collect_experts_without_assistive_gym_says_how_to_install(tmp_path):
+    try:
+        import assistive_gym  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("assistive_gym is installed: there is no error to show")
+    out = str(tmp_path / "feeding.npz")
+    proc = run_script("collect_experts.py", "--env-id", "FeedingSawyer-v1", "--algo", "sac", "--output", out, check=False)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "FeedingSawyer-v1 is an Assistive Gym env" in proc.stderr
+    assert "git+https://github.com/Healthcare-Robotics/assistive-gym.git" in proc.stderr
+    assert not os.path.exists(out)

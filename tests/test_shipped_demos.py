@@ -11,6 +11,7 @@ import pytest
 import torch
 from conftest import ROOT, TINY_ENV, run_script
 
+import vlbirl_ppo
 import vlbirl_td3
 
 SHIPPED = sorted(glob.glob(os.path.join(ROOT, "experts", "*.npz")))
@@ -33,16 +34,15 @@ def test_shipped_demos_fit_their_env_and_replay(path):
     meta = json.loads(str(raw["meta"]))
     env = gym.make(meta["env_id"])
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
-    data = vlbirl_td3.load_demonstrations(path, env) if not discrete else None
-    if discrete:  # the TD3 loader checks Box actions; for a Discrete env check the arrays here
-        data = raw
+    # the script that learns from it accepts it (each loader checks the arrays against the env)
+    data = (vlbirl_ppo if discrete else vlbirl_td3).load_demonstrations(path, env)
+    if discrete:
         assert data["actions"].dtype == np.int64 and data["actions"].ndim == 1
-        assert data["actions"].max() < env.action_space.n
     else:
-        assert data["actions"].dtype == np.float32 and data["actions"].shape[1:] == env.action_space.shape
+        assert data["actions"].dtype == np.float32
     n, e = len(data["obs"]), len(data["episode_lengths"])
     assert data["obs"].shape == (n, *env.observation_space.shape) and data["obs"].dtype == np.float32
-    assert data["next_obs"].shape == data["obs"].shape if "next_obs" in data else data["final_obs"].shape[0] == e
+    assert data["next_obs"].shape == data["obs"].shape  # rebuilt by the loader in the compact layout
     for key in ("rewards", "terminations", "truncations"):
         assert data[key].shape == (n,), key
     assert data["episode_lengths"].sum() == n and data["episode_returns"].shape == data["episode_seeds"].shape == (e,)
@@ -61,16 +61,9 @@ def test_shipped_demos_fit_their_env_and_replay(path):
         np.testing.assert_array_equal(obs.astype(np.float32), data["obs"][t])
         obs, reward, terminated, truncated, _ = env.step(data["actions"][t])
         total += float(reward)
-    np.testing.assert_array_equal(obs.astype(np.float32), vlbirl_td3.expand_next_obs(*compact(data))[ends[0]])
+    np.testing.assert_array_equal(obs.astype(np.float32), data["next_obs"][ends[0]])
     assert total == pytest.approx(float(data["episode_returns"][0]), rel=1e-6, abs=1e-6)
     assert float(data["rewards"][: data["episode_lengths"][0]].sum()) == pytest.approx(total, rel=1e-4, abs=1e-3)
-
-
-def compact(data: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(obs, final_obs, lengths) of either layout."""
-    lengths = data["episode_lengths"]
-    final = data["final_obs"] if "final_obs" in data else data["next_obs"][np.cumsum(lengths) - 1]
-    return data["obs"], final, lengths
 
 
 def test_compact_layout_loads_as_the_full_one(tiny_demos, tmp_path):
