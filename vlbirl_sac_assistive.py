@@ -96,8 +96,8 @@ class Args:
     """environment steps per iteration of Algorithm 1 (lines 3-4)"""
     gradient_steps: int = 1000
     """SAC gradient steps per iteration (Algorithm 1, line 9)"""
-    learning_starts: int = 10_000
-    """steps of uniformly random actions before the first update"""
+    learning_starts: int | None = None
+    """steps of uniformly random actions before the first update (default: 10k, or half of a shorter run)"""
     hidden_sizes: tuple[int, ...] = (512, 512)
     """hidden layer sizes of actor and critics"""
     learning_rate: float = 3e-4
@@ -131,6 +131,8 @@ class Args:
 
 def resolve_defaults(args: Args) -> Args:
     args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
+    if args.learning_starts is None:
+        args.learning_starts = min(10_000, args.total_timesteps // 2)
     return args
 
 

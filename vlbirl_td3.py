@@ -92,8 +92,8 @@ class Args:
     """environment steps per iteration of Algorithm 1 (lines 3-4)"""
     gradient_steps: int = 1000
     """TD3 gradient steps per iteration (Algorithm 1, line 9; Appendix: gradient steps 1000)"""
-    learning_starts: int = 10_000
-    """steps of uniformly random actions before the first update"""
+    learning_starts: int | None = None
+    """steps of uniformly random actions before the first update (default: 10k, or half of a shorter run)"""
     hidden_sizes: tuple[int, ...] = (400, 300)
     """hidden layer sizes of actor and critics"""
     learning_rate: float = 1e-3
@@ -140,6 +140,8 @@ def resolve_defaults(args: Args) -> Args:
         if getattr(args, key) is None:
             setattr(args, key, value)
     args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
+    if args.learning_starts is None:
+        args.learning_starts = min(10_000, args.total_timesteps // 2)
     return args
 
 
