@@ -90,3 +90,18 @@ def test_compact_file_with_a_wrong_final_obs_is_refused(tmp_path, tiny_demos):
     np.savez(path, **data)
     with pytest.raises(vlbirl_td3.DemoError, match="final_obs has shape"):
         vlbirl_td3.load_demonstrations(path, gym.make(TINY_ENV))
+
+
+@pytest.mark.skipif(not os.path.exists(os.path.join(ROOT, "experts", "Walker2d-v4.npz")), reason="no Walker2d demos yet")
+def test_walker2d_runs_from_the_shipped_demos(tmp_path):
+    """`python vlbirl_td3.py --env-id Walker2d-v4 --total-timesteps 5000` on a fresh clone, here on 2000 steps: the
+    shipped demos load, random steps fill half the budget (the learning_starts default of a short run), then IRL."""
+    runs = tmp_path / "runs"
+    flags = ("--env-id", "Walker2d-v4", "--total-timesteps", "2000", "--rollout-steps", "500", "--gradient-steps", "10")
+    flags += ("--eval-freq", "1000", "--eval-episodes", "1", "--final-eval-episodes", "2", "--hidden-sizes", "32", "32")
+    run_script("vlbirl_td3.py", *flags, "--runs-dir", str(runs))
+    (summary_path,) = glob.glob(str(runs / "*" / "summary.json"))
+    with open(summary_path) as f:
+        summary = json.load(f)
+    assert summary["args"]["learning_starts"] == 1000 and summary["args"]["gamma"] == 0.98
+    assert summary["expert_return_mean"] > 1000 and summary["final_eval_episodes"] == 2
