@@ -23,6 +23,15 @@ def run_script(script: str, *args: str, cwd: str | None = None, check: bool = Tr
     return proc
 
 
+def error_line(script: str, *args: str) -> str:
+    """Run a script on bad input: it must fail with exactly one `error:` line on stderr and no traceback."""
+    proc = run_script(script, *args, check=False)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
 DISCRETE_ENV = "LunarLander-v3"
 
 

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import DISCRETE_ENV, run_script
+from conftest import DISCRETE_ENV, error_line, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import vlbirl_ppo as v
@@ -152,11 +152,7 @@ def test_vlbirl_ppo_end_to_end(tiny_discrete_demos, tmp_path):
 
 
 def bad(*args: str) -> str:
-    proc = run_script("vlbirl_ppo.py", *args, check=False)
-    assert proc.returncode != 0 and "Traceback" not in proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
-    assert len(lines) == 1, proc.stderr
-    return lines[0]
+    return error_line("vlbirl_ppo.py", *args)
 
 
 def test_box_env_points_to_td3(tiny_discrete_demos):

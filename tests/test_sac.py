@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import CONTINUOUS_ARM_ENV, run_script
+from conftest import CONTINUOUS_ARM_ENV, error_line, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import collect_experts
@@ -228,11 +228,7 @@ def test_vlbirl_sac_end_to_end(tiny_sac_demos, tmp_path):
 
 
 def bad(*args: str) -> str:
-    proc = run_script("vlbirl_sac_assistive.py", *args, check=False)
-    assert proc.returncode != 0 and "Traceback" not in proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
-    assert len(lines) == 1, proc.stderr
-    return lines[0]
+    return error_line("vlbirl_sac_assistive.py", *args)
 
 
 def test_assistive_env_without_assistive_gym_says_how_to_install():

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import TINY_ENV, run_script
+from conftest import TINY_ENV, error_line, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 TINY_IRL = (
@@ -181,12 +181,7 @@ def test_same_seed_same_results(tiny_demos, tmp_path):
 
 
 def bad(*args: str) -> str:
-    proc = run_script("vlbirl_td3.py", *args, check=False)
-    assert proc.returncode != 0
-    assert "Traceback" not in proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
-    assert len(lines) == 1, proc.stderr
-    return lines[0]
+    return error_line("vlbirl_td3.py", *args)
 
 
 def test_missing_demos_name_the_command_that_makes_them(tmp_path):
