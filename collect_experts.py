@@ -6,6 +6,11 @@ experts; the Assistive Gym ones from SAC experts (Sec. 5.2), through the same As
 `vlbirl_sac_assistive.py`. This file holds its own learners (TD3 and SAC share one off-policy loop, PPO and A2C
 one on-policy loop), so that it depends on no other script of the project.
 
+    python collect_experts.py --env-id Hopper-v4 --algo td3 --total-timesteps 1000000 --output experts/Hopper-v4.npz
+    python collect_experts.py --env-id Hopper-v4 --from-checkpoint experts/Hopper-v4.pt --num-episodes 25 --overwrite
+    python collect_experts.py --env-id Hopper-v4 --resume runs/Hopper-v4__expert_td3__1__1765700000
+    python collect_experts.py --env-id Reacher-v4 --algo sac --total-timesteps 100000 --hidden-sizes 256 256
+
 A training run keeps the best deterministic checkpoint seen at its evaluations and records the demonstrations from
 it. The demonstration file format is documented in the README ("Demonstration files").
 """
@@ -508,6 +513,16 @@ def save_atomic(state: dict, path: str):
     os.replace(path + ".tmp", path)
 
 
+def twin_q_loss(qf: TwinQ, obs, actions, target_q) -> torch.Tensor:
+    """Both critics regress on the one target: sum over the two of their mean squared errors."""
+    return F.mse_loss(qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
+
+
+def with_action_noise(actions: torch.Tensor, std: float, actor: nn.Module, low, high) -> torch.Tensor:
+    """Gaussian exploration noise of `std` half action ranges, clipped to the action box."""
+    return (actions + torch.randn_like(actions) * std * actor.action_scale).clamp(low, high)
+
+
 class TD3:
     """TD3 (Fujimoto et al., 2018): deterministic actor, clipped double-Q, target policy smoothing, delayed updates."""
 
@@ -526,8 +541,7 @@ class TD3:
 
     @torch.no_grad()
     def explore(self, obs: torch.Tensor) -> torch.Tensor:
-        a = self.actor(obs)
-        return (a + torch.randn_like(a) * self.args.exploration_noise * self.actor.action_scale).clamp(self.low, self.high)
+        return with_action_noise(self.actor(obs), self.args.exploration_noise, self.actor, self.low, self.high)
 
     def update(self, batch, step: int) -> dict[str, torch.Tensor]:
         args, (obs, actions, rewards, next_obs, terminations) = self.args, batch
@@ -536,7 +550,7 @@ class TD3:
             next_actions = (self.actor_target(next_obs) + noise * self.actor.action_scale).clamp(self.low, self.high)
             next_q = self.qf_target(next_obs, next_actions).min(0).values
             target_q = rewards + args.gamma * (1.0 - terminations) * next_q
-        qf_loss = F.mse_loss(self.qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
+        qf_loss = twin_q_loss(self.qf, obs, actions, target_q)
         self.qf_optimizer.zero_grad(set_to_none=True)
         qf_loss.backward()
         self.qf_optimizer.step()
@@ -576,12 +590,12 @@ class SAC:
         self.qf_optimizer = torch.optim.Adam(self.qf.parameters(), lr=args.learning_rate)
         self.alpha_optimizer = torch.optim.Adam(self.temperature.parameters(), lr=args.learning_rate)
         self.target_entropy = -float(act_dim)
+        self.online, self.targets = list(self.qf.parameters()), list(self.qf_target.parameters())
         self.low, self.high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
 
     @torch.no_grad()
     def explore(self, obs: torch.Tensor) -> torch.Tensor:
-        a, _ = self.actor.sample(obs)
-        return (a + torch.randn_like(a) * self.args.exploration_noise * self.actor.action_scale).clamp(self.low, self.high)
+        return with_action_noise(self.actor.sample(obs)[0], self.args.exploration_noise, self.actor, self.low, self.high)
 
     def update(self, batch, step: int) -> dict[str, torch.Tensor]:
         args, (obs, actions, rewards, next_obs, terminations) = self.args, batch
@@ -590,7 +604,7 @@ class SAC:
             next_actions, next_log_prob = self.actor.sample(next_obs)
             next_v = self.qf_target(next_obs, next_actions).min(0).values - alpha * next_log_prob
             target_q = rewards + args.gamma * (1.0 - terminations) * next_v
-        qf_loss = F.mse_loss(self.qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
+        qf_loss = twin_q_loss(self.qf, obs, actions, target_q)
         self.qf_optimizer.zero_grad(set_to_none=True)
         qf_loss.backward()
         self.qf_optimizer.step()
@@ -607,7 +621,7 @@ class SAC:
             self.alpha_optimizer.step()
             losses["losses/alpha_loss"] = alpha_loss
         with torch.no_grad():
-            torch._foreach_lerp_(list(self.qf_target.parameters()), list(self.qf.parameters()), args.tau)
+            torch._foreach_lerp_(self.targets, self.online, args.tau)
         return losses
 
 

@@ -657,6 +657,7 @@ if __name__ == "__main__":
     actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
     qf = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
     qf_target = copy.deepcopy(qf)
+    online, targets = list(qf.parameters()), list(qf_target.parameters())
     actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate)
     qf_optimizer = torch.optim.Adam(qf.parameters(), lr=args.learning_rate)
     # the entropy temperature alpha = exp(log_alpha), tuned towards the target entropy (or fixed)
@@ -767,7 +768,7 @@ if __name__ == "__main__":
                 a_loss.backward()
                 alpha_optimizer.step()
             with torch.no_grad():
-                torch._foreach_lerp_(list(qf_target.parameters()), list(qf.parameters()), args.tau)
+                torch._foreach_lerp_(targets, online, args.tau)
 
         # once an iteration: the last updates' figures
         metrics = {k: float(v) for k, v in irl_info.items() if k != "learner_mu"}
