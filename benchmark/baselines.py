@@ -1,0 +1,387 @@
+"""GAIL, AIRL and behaviour cloning from the `imitation` library, on VLB-IRL's demonstrations and protocol.
+
+The same `.npz` demonstrations (converted to imitation's `Transitions`), the same env ids and env-step budget, and
+the same evaluation as the three VLB-IRL scripts: the deterministic policy on the true reward every `--eval-freq`
+steps over the demonstrations' first reset seeds, the best of those kept, then a final evaluation of it over 50
+episodes; `summary.json` has the VLB-IRL scripts' keys. Needs `requirements-baselines.txt` (README, "Baselines").
+
+- gail, airl: a Stable-Baselines3 PPO generator; imitation's BasicRewardNet / BasicShapedRewardNet discriminator.
+  AIRL's reward is saved (reward.pt) as its unshaped `reward_test`, the one meant to transfer.
+- bc: imitation's BC on the demonstrations; it takes no env steps (its budget is `--bc-epochs`).
+- airl_transfer: a fresh PPO learner from scratch on the frozen reward of `--reward-checkpoint` (an airl run's
+  reward.pt); the counterpart of the VLB-IRL scripts' `--reward-checkpoint`.
+
+    python benchmark/baselines.py --method gail --env-id Hopper-v4 --total-timesteps 100000
+"""
+
+import copy
+import json
+import math
+import os
+
+os.environ.setdefault("TQDM_DISABLE", "1")  # imitation's per-round progress bars; our own lines say the same
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+try:
+    from imitation.algorithms import bc
+    from imitation.algorithms.adversarial.airl import AIRL
+    from imitation.algorithms.adversarial.gail import GAIL
+    from imitation.data.types import Transitions
+    from imitation.rewards.reward_nets import BasicRewardNet, BasicShapedRewardNet, RewardNet
+    from imitation.rewards.reward_wrapper import RewardVecEnvWrapper
+    from imitation.util import logger as imitation_logger
+    from imitation.util.networks import RunningNorm
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+except ImportError as e:
+    sys.exit(
+        f"error: the baselines need imitation and stable-baselines3 ({e}); install them as the README's Baselines section says"
+    )
+
+
+@dataclass
+class Args:
+    method: Literal["gail", "airl", "bc", "airl_transfer"] = "gail"
+    """the baseline"""
+    env_id: str = "Hopper-v4"
+    """the gymnasium environment id"""
+    expert_data: str | None = None
+    """the demonstration file (default: experts/{env_id}.npz), written by collect_experts.py"""
+    total_timesteps: int = 1_000_000
+    """environment steps of the learner (gail, airl, airl_transfer)"""
+    seed: int = 1
+    """seed of torch, numpy, the envs and the learner"""
+    exp_name: str | None = None
+    """the experiment name, part of the run folder (default: the method)"""
+    runs_dir: str = "runs"
+    """where run folders runs/{env}__{exp}__{seed}__{time} are made"""
+    reward_checkpoint: str | None = None
+    """airl_transfer: the reward.pt of an airl run"""
+    torch_threads: int = 1
+    """torch CPU threads"""
+
+    # PPO generator (gail, airl, airl_transfer)
+    num_envs: int = 8
+    """parallel envs of the PPO learner"""
+    num_steps: int = 256
+    """PPO steps per env per rollout; one adversarial round is num_envs * num_steps env steps"""
+    learning_rate: float = 3e-4
+    """PPO Adam learning rate"""
+    gamma: float = 0.99
+    """discount factor of PPO and of AIRL's shaping"""
+    batch_size: int = 64
+    """PPO minibatch size"""
+    n_epochs: int = 10
+    """PPO epochs per rollout"""
+    ent_coef: float = 0.0
+    """PPO entropy coefficient"""
+
+    # discriminator (gail, airl)
+    demo_batch_size: int = 1024
+    """expert transitions per discriminator update (and as many of the learner's)"""
+    n_disc_updates_per_round: int = 4
+    """discriminator updates after each generator round"""
+
+    # behaviour cloning
+    bc_epochs: int = 20
+    """passes over the demonstrations (bc)"""
+    bc_batch_size: int = 64
+    """bc minibatch size"""
+
+    # evaluation (the VLB-IRL scripts' protocol)
+    eval_freq: int = 10_000
+    """evaluate the deterministic policy on the true reward every this many env steps (bc: every epoch)"""
+    eval_episodes: int = 10
+    """episodes per periodic evaluation (from the first demonstration episodes' reset seeds)"""
+    final_eval_episodes: int = 50
+    """episodes of the final evaluation of the best checkpoint"""
+
+
+def fail(message: str):
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def load_transitions(path: str, env: gym.Env) -> tuple[Transitions, dict[str, np.ndarray]]:
+    """collect_experts.py's demonstrations (full or compact layout) as imitation's Transitions, and the raw arrays.
+    `dones` are the terminations only: an episode cut by the time limit is not done (its value bootstraps)."""
+    if not os.path.exists(path):
+        fail(f"no demonstrations at {path}; make them with `python collect_experts.py --env-id {env.spec.id} --output {path}`")
+    with np.load(path, allow_pickle=False) as f:
+        data = {k: f[k] for k in f.files}
+    if data["obs"].shape[1:] != env.observation_space.shape:
+        fail(
+            f"{path} holds observations of shape {data['obs'].shape[1:]}, but {env.spec.id} has {env.observation_space.shape}"
+        )
+    if "next_obs" not in data:  # the compact layout: obs shifted within each episode, then each episode's final_obs
+        data["next_obs"] = np.empty_like(data["obs"])
+        data["next_obs"][:-1] = data["obs"][1:]
+        data["next_obs"][np.cumsum(data["episode_lengths"]) - 1] = data["final_obs"]
+    acts = data["actions"].astype(np.int64) if isinstance(env.action_space, gym.spaces.Discrete) else data["actions"]
+    transitions = Transitions(
+        obs=data["obs"],
+        acts=acts,
+        infos=np.array([{}] * len(acts)),
+        next_obs=data["next_obs"],
+        dones=data["terminations"].astype(bool),
+    )
+    return transitions, data
+
+
+def make_venv(env_id: str, num_envs: int, seed: int) -> DummyVecEnv:
+    venv = DummyVecEnv([lambda: Monitor(gym.make(env_id)) for _ in range(num_envs)])
+    venv.seed(seed)
+    return venv
+
+
+@torch.no_grad()
+def episode_returns(env_id: str, seeds: list[int], act) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """True return of one episode from each reset seed (action space seeded too), and the episodes' transitions."""
+    env = gym.make(env_id)
+    returns, steps = [], {"obs": [], "actions": [], "next_obs": [], "rewards": [], "terminations": []}
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        done, ret = False, 0.0
+        while not done:
+            action = act(obs, env)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            for key, val in zip(steps, (obs, action, next_obs, float(reward), terminated), strict=True):
+                steps[key].append(val)
+            ret, obs, done = ret + float(reward), next_obs, terminated or truncated
+        returns.append(ret)
+    env.close()
+    return np.array(returns), {k: np.array(v) for k, v in steps.items()}
+
+
+def pearson(x: np.ndarray, y: np.ndarray) -> float:
+    """Pearson correlation; NaN where either side is constant (InvertedPendulum's reward is always 1)."""
+    x, y = np.asarray(x, np.float64) - np.mean(x), np.asarray(y, np.float64) - np.mean(y)
+    norm = np.linalg.norm(x) * np.linalg.norm(y)
+    return float(x @ y / norm) if norm > 0 else math.nan
+
+
+def ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 0..n-1 of x, ties sharing their mean rank (as Spearman's correlation wants)."""
+    order = np.argsort(x, kind="stable")
+    first = np.r_[True, x[order][1:] != x[order][:-1]]
+    starts = np.flatnonzero(first)
+    mean_rank = (starts + np.r_[starts[1:], len(x)] - 1) / 2.0
+    out = np.empty(len(x))
+    out[order] = mean_rank[np.cumsum(first) - 1]
+    return out
+
+
+def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarray]]) -> dict:
+    """The learned reward against the true reward over the given transitions together: Pearson and Spearman."""
+    obs, actions, next_obs, true, dones = (
+        np.concatenate([t[k] for t in transitions]) for k in ("obs", "actions", "next_obs", "rewards", "terminations")
+    )
+    learned = reward_net.predict(obs, actions, next_obs, dones.astype(bool))
+    return {
+        "reward_pearson": pearson(learned, true),
+        "reward_spearman": pearson(ranks(learned), ranks(true)),
+        "reward_transitions": len(true),
+    }
+
+
+AIRL_REWARD_HIDDEN = (32,)  # BasicShapedRewardNet's default reward_hid_sizes, given to it explicitly below
+
+
+def save_reward(path: str, reward_net: BasicShapedRewardNet, args: Args):
+    """AIRL's unshaped reward_test (the base net of its shaped reward), loadable with weights_only=True."""
+    torch.save({"reward_net": reward_net.base.state_dict(), "args": asdict(args)}, path)
+
+
+def load_reward(path: str, venv, env_id: str) -> RewardNet:
+    if not path or not os.path.exists(path):
+        fail(f"--reward-checkpoint {path} does not exist; give the reward.pt of an airl run of this script")
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    if ckpt["args"]["env_id"] != env_id:
+        fail(f"--reward-checkpoint {path} holds a reward learned on {ckpt['args']['env_id']}, not on {env_id}")
+    base = BasicRewardNet(
+        venv.observation_space, venv.action_space, hid_sizes=AIRL_REWARD_HIDDEN, normalize_input_layer=RunningNorm
+    )
+    base.load_state_dict(ckpt["reward_net"])
+    return base.eval().requires_grad_(False)
+
+
+if __name__ == "__main__":
+    args = tyro.cli(Args)
+    args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
+    args.exp_name = args.exp_name or args.method
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.torch_threads)
+    try:
+        probe = gym.make(args.env_id)
+    except gym.error.Error as e:
+        fail(f"cannot make --env-id {args.env_id}: {e}")
+    demos, data = load_transitions(args.expert_data, probe)
+    venv = make_venv(args.env_id, args.num_envs, args.seed)
+    frozen = load_reward(args.reward_checkpoint, venv, args.env_id) if args.method == "airl_transfer" else None
+
+    stamp = int(time.time())
+    while os.path.exists(os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")):
+        stamp += 1
+    run_dir = os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")
+    os.makedirs(run_dir)
+    writer = SummaryWriter(run_dir)
+    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    quiet_logger = imitation_logger.configure(os.path.join(run_dir, "imitation"), format_strs=[])
+
+    # the VLB-IRL scripts' evaluation starts: the demonstrations' reset seeds, then fresh ones
+    demo_seeds = [int(s) for s in data["episode_seeds"]]
+    final_seeds = demo_seeds[: args.final_eval_episodes]
+    final_seeds += list(range(max(demo_seeds) + 1, max(demo_seeds) + 1 + args.final_eval_episodes - len(final_seeds)))
+    eval_seeds = final_seeds[: args.eval_episodes]
+    expert_returns = data["episode_returns"].astype(np.float64)
+
+    def ile(returns: np.ndarray) -> float:
+        n = min(len(returns), len(expert_returns))
+        return float(np.linalg.norm(expert_returns[:n] - returns[:n]))
+
+    if args.method == "bc":
+        trainer = bc.BC(
+            observation_space=venv.observation_space,
+            action_space=venv.action_space,
+            rng=np.random.default_rng(args.seed),
+            demonstrations=demos,
+            batch_size=args.bc_batch_size,
+            custom_logger=quiet_logger,
+        )
+        policy, reward_net = trainer.policy, None
+    else:
+        learner = PPO(
+            "MlpPolicy",
+            RewardVecEnvWrapper(venv, frozen.predict_processed) if frozen is not None else venv,
+            n_steps=args.num_steps,
+            batch_size=args.batch_size,
+            n_epochs=args.n_epochs,
+            learning_rate=args.learning_rate,
+            gamma=args.gamma,
+            ent_coef=args.ent_coef,
+            seed=args.seed,
+            device="cpu",
+        )
+        policy = learner.policy
+        if args.method in ("gail", "airl"):
+            spaces = (venv.observation_space, venv.action_space)
+            if args.method == "gail":
+                disc = BasicRewardNet(*spaces, normalize_input_layer=RunningNorm)
+            else:
+                disc = BasicShapedRewardNet(*spaces, reward_hid_sizes=AIRL_REWARD_HIDDEN, normalize_input_layer=RunningNorm)
+            trainer = (GAIL if args.method == "gail" else AIRL)(
+                demonstrations=demos,
+                demo_batch_size=args.demo_batch_size,
+                venv=venv,
+                gen_algo=learner,
+                reward_net=disc,
+                n_disc_updates_per_round=args.n_disc_updates_per_round,
+                custom_logger=quiet_logger,
+                allow_variable_horizon=True,  # Hopper and LunarLander end early; imitation refuses that otherwise
+            )
+            reward_net = trainer.reward_test  # GAIL: its discriminator's reward; AIRL: the unshaped base reward
+        else:
+            reward_net = frozen
+
+    def act(obs, env):
+        return policy.predict(obs, deterministic=True)[0]
+
+    best_return, best_state, best_step = -math.inf, copy.deepcopy(policy.state_dict()), 0
+    start_time = time.time()
+
+    def evaluate_now(step: int):
+        global best_return, best_state, best_step
+        returns, _ = episode_returns(args.env_id, eval_seeds, act)
+        writer.add_scalar("eval/return_mean", returns.mean(), step)
+        writer.add_scalar("eval/return_std", returns.std(), step)
+        writer.add_scalar("eval/ile", ile(returns), step)
+        print(f"step {step:>8d}  eval return {returns.mean():9.2f} +- {returns.std():7.2f}", flush=True)
+        if returns.mean() > best_return:
+            best_return, best_state, best_step = float(returns.mean()), copy.deepcopy(policy.state_dict()), step
+
+    if args.method == "bc":
+        epoch = [0]
+
+        def on_epoch_end():
+            epoch[0] += 1
+            evaluate_now(epoch[0])
+
+        trainer.train(n_epochs=args.bc_epochs, on_epoch_end=on_epoch_end, progress_bar=False)
+        global_step = 0
+    elif args.method in ("gail", "airl"):
+        round_steps, next_eval = args.num_envs * args.num_steps, [args.eval_freq]
+        if args.total_timesteps < round_steps:
+            fail(f"--total-timesteps {args.total_timesteps} is below one round, --num-envs x --num-steps = {round_steps}")
+
+        def on_round_end(r: int):
+            step = (r + 1) * round_steps
+            if step >= next_eval[0] or step + round_steps > args.total_timesteps:
+                next_eval[0] += args.eval_freq
+                evaluate_now(step)
+
+        trainer.train(args.total_timesteps, callback=on_round_end)
+        global_step = args.total_timesteps // round_steps * round_steps
+    else:  # airl_transfer: PPO alone on the frozen reward, evaluated as the others
+        global_step = 0
+        while global_step < args.total_timesteps:
+            chunk = min(args.eval_freq, args.total_timesteps - global_step)
+            learner.learn(chunk, reset_num_timesteps=False)
+            global_step = learner.num_timesteps
+            evaluate_now(global_step)
+    wall = time.time() - start_time
+
+    # Final evaluation of the best checkpoint over 50 episodes, and the learned reward against the true one
+    policy.load_state_dict(best_state)
+    returns, learner_steps = episode_returns(args.env_id, final_seeds, act)
+    random_returns, random_steps = episode_returns(args.env_id, final_seeds, lambda obs, env: env.action_space.sample())
+    expert_steps = {k: data[k] for k in ("obs", "actions", "next_obs", "rewards", "terminations")}
+    agreement = (
+        reward_agreement(reward_net, [expert_steps, random_steps, learner_steps])
+        if reward_net is not None
+        else {"reward_pearson": None, "reward_spearman": None, "reward_transitions": 0}
+    )
+    torch.save({"policy": best_state, "global_step": best_step, "args": asdict(args)}, os.path.join(run_dir, "best.pt"))
+    if args.method == "airl":
+        save_reward(os.path.join(run_dir, "reward.pt"), trainer._reward_net, args)
+    expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())
+    summary = {
+        "env_id": args.env_id,
+        "seed": args.seed,
+        "total_timesteps": global_step,
+        "eval_return_mean": float(returns.mean()),
+        "eval_return_std": float(returns.std()),
+        "best_eval_return": best_return,
+        "best_step": best_step,
+        "expert_return_mean": expert_mean,
+        "expert_return_std": float(expert_returns.std()),
+        "random_return_mean": random_mean,
+        "normalized_score": (float(returns.mean()) - random_mean) / (expert_mean - random_mean),
+        "ile": ile(returns),
+        "ile_episodes": min(len(returns), len(expert_returns)),
+        "final_eval_episodes": len(returns),
+        **agreement,
+        "sps": global_step / wall if wall > 0 else 0.0,
+        "wall_time_s": wall,
+        "args": asdict(args),
+    }
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    writer.close()
+    print(f"run folder: {run_dir}")
+    for key, val in summary.items():
+        if key != "args":
+            print(f"{key}: {val}")
