@@ -87,6 +87,9 @@ class Args:
     """expert and learner minibatch size of each classifier and reward update (each side; paper, LunarLander: 64)"""
     irl_updates: int = 20
     """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
+    reward_checkpoint: str | None = None
+    """reward transfer: a VLB-IRL run's best.pt (or final.pt) whose R_phi, frozen, a fresh learner trains on (Algorithm
+    1 without lines 5-8: no classifier or reward updates)"""
     buffer_size: int = 100_000
     """capacity of B, the FIFO of past learner rollouts that the classifier and reward net sample (Appendix)"""
 
@@ -182,6 +185,7 @@ class RewardNet(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
         super().__init__()
+        self.hidden = tuple(hidden)
         self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
 
@@ -390,11 +394,56 @@ def ppo_loss(agent: Agent, obs, actions, old_logp, advantages, returns, args) ->
     }
 
 
-def pearson(x: torch.Tensor, y: torch.Tensor) -> float:
+def pearson(x: np.ndarray, y: np.ndarray) -> float:
     """Pearson correlation; NaN where either side is constant (InvertedPendulum's reward is always 1)."""
-    x, y = x - x.mean(), y - y.mean()
-    norm = x.norm() * y.norm()
-    return float((x * y).sum() / norm) if norm > 0 else math.nan
+    x, y = np.asarray(x, np.float64) - np.mean(x), np.asarray(y, np.float64) - np.mean(y)
+    norm = np.linalg.norm(x) * np.linalg.norm(y)
+    return float(x @ y / norm) if norm > 0 else math.nan
+
+
+def ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 0..n-1 of x, ties sharing their mean rank (as Spearman's correlation wants)."""
+    order = np.argsort(x, kind="stable")
+    first = np.r_[True, x[order][1:] != x[order][:-1]]  # where each run of equal values starts, in sorted order
+    starts = np.flatnonzero(first)
+    mean_rank = (starts + np.r_[starts[1:], len(x)] - 1) / 2.0
+    out = np.empty(len(x))
+    out[order] = mean_rank[np.cumsum(first) - 1]
+    return out
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation: Pearson's of the ranks."""
+    return pearson(ranks(np.asarray(x)), ranks(np.asarray(y)))
+
+
+@torch.no_grad()
+def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarray]], n_actions: int, device) -> dict:
+    """R_phi's mean against the true reward over the given transitions together: Pearson and Spearman correlation."""
+    obs, actions, true = (np.concatenate([t[k] for t in transitions]) for k in ("obs", "actions", "rewards"))
+    obs = torch.as_tensor(obs, dtype=torch.float32, device=device)
+    mu = reward_net(obs, one_hot(torch.as_tensor(actions, device=device), n_actions))[0].cpu().numpy()
+    return {"reward_pearson": pearson(mu, true), "reward_spearman": spearman(mu, true), "reward_transitions": len(true)}
+
+
+def load_reward_net(path: str, env_id: str, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
+    """R_phi of --reward-checkpoint (a VLB-IRL run's best.pt or final.pt), frozen."""
+    if not os.path.exists(path):
+        raise ValueError(f"--reward-checkpoint {path} does not exist; give the best.pt of a VLB-IRL run (runs/.../best.pt)")
+    try:
+        ckpt = torch.load(path, map_location=device, weights_only=True)
+    except Exception as e:
+        raise ValueError(
+            f"--reward-checkpoint {path} is not a torch checkpoint ({type(e).__name__}); give a run's best.pt"
+        ) from None
+    if not isinstance(ckpt, dict) or not {"reward_net", "args"} <= set(ckpt):
+        raise ValueError(f"--reward-checkpoint {path} holds no reward_net and args: give a VLB-IRL run's best.pt or final.pt")
+    state, run_args = ckpt["reward_net"], ckpt["args"]
+    if run_args["env_id"] != env_id:
+        raise ValueError(f"--reward-checkpoint {path} holds a reward learned on {run_args['env_id']}, not on {env_id}")
+    reward_net = RewardNet(obs_dim, act_dim, tuple(run_args["irl_hidden_sizes"])).to(device)
+    reward_net.load_state_dict(state)
+    return reward_net.requires_grad_(False)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -467,35 +516,40 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
 
 
 @torch.no_grad()
-def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None = None) -> np.ndarray:
+def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None = None):
     """True undiscounted return of one episode from each reset seed (the action space seeded by it too), with the
-    actions act(obs, env); with a video folder, the first episode is recorded."""
+    actions act(obs, env), and the episodes' transitions (obs, actions, true rewards); with a video folder, the
+    first episode is recorded."""
     env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
     if video_folder:
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
-    returns = []
+    returns, transitions = [], {"obs": [], "actions": [], "rewards": []}
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         env.action_space.seed(seed)
         done, ret = False, 0.0
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(act(obs, env))
+            action = act(obs, env)
+            transitions["obs"].append(obs)
+            transitions["actions"].append(action)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            transitions["rewards"].append(float(reward))
             ret += float(reward)
             done = terminated or truncated
         returns.append(ret)
     env.close()
-    return np.array(returns)
+    return np.array(returns), {k: np.array(v) for k, v in transitions.items()}
 
 
 def evaluate(agent: Agent, env_id: str, seeds: list[int], device: torch.device, video_folder: str | None = None):
-    """True return of the deterministic (argmax) policy, one episode from each reset seed."""
+    """True return of the deterministic (argmax) policy, one episode from each reset seed, and its transitions."""
     return episode_returns(
         env_id, seeds, lambda obs, env: int(agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device))), video_folder
     )
 
 
-def random_policy_returns(env_id: str, seeds: list[int]) -> np.ndarray:
-    """True return of uniformly random actions from the same starts: the 0 of the normalized score."""
+def random_policy_returns(env_id: str, seeds: list[int]):
+    """True return of uniformly random actions from the same starts (the 0 of the normalized score), and transitions."""
     return episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample())
 
 
@@ -539,6 +593,13 @@ if __name__ == "__main__":
         demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
     except DemoError as e:
         fail(str(e))
+    obs_dim, n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
+    if args.reward_checkpoint:
+        try:
+            frozen_reward = load_reward_net(args.reward_checkpoint, args.env_id, obs_dim, n_actions, device)
+        except ValueError as e:
+            fail(str(e))
+        args.irl_hidden_sizes = frozen_reward.hidden  # the checkpoint's, so that this run's own checkpoints reload
     if args.capture_video:
         try:
             import moviepy  # noqa: F401  (gymnasium's RecordVideo writes through it)
@@ -556,14 +617,13 @@ if __name__ == "__main__":
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
 
     envs = make_env(args.env_id, args.num_envs, args.seed)
-    obs_dim, n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
 
     # Algorithm 1, line 1: initialise the learner policy, the buffer B, the classifier and the reward function
     agent = Agent(obs_dim, n_actions, args.hidden_sizes).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     rb = RolloutFIFO(args.buffer_size, obs_dim, n_actions, device)
     classifier = Classifier(obs_dim, n_actions, args.irl_hidden_sizes).to(device)
-    reward_net = RewardNet(obs_dim, n_actions, args.irl_hidden_sizes).to(device)
+    reward_net = frozen_reward if args.reward_checkpoint else RewardNet(obs_dim, n_actions, args.irl_hidden_sizes).to(device)
     classifier_optimizer = torch.optim.Adam(classifier.parameters(), lr=args.classifier_lr)
     reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
 
@@ -633,23 +693,27 @@ if __name__ == "__main__":
         # ... and add them to B
         rb.add(flat["obs"], flat["actions_onehot"], flat["true_rewards"], flat["next_obs"], flat["terminations"])
 
-        for _ in range(args.irl_updates):
-            # Algorithm 1, line 5: a random minibatch of learner pairs from B
-            l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
-            # Algorithm 1, line 6: a random minibatch of expert pairs
-            idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
-            expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
-            # Algorithm 1, lines 7-8: a classifier step and a reward step
-            irl_info = irl_update(
-                classifier,
-                reward_net,
-                classifier_optimizer,
-                reward_optimizer,
-                agent.value,
-                expert_batch,
-                (l_obs, l_actions, l_next_obs, l_terminations),
-                args,
-            )
+        if args.reward_checkpoint:  # reward transfer: R_phi is frozen, and Algorithm 1, lines 5-8 are left out
+            l_obs, l_actions, _, _, l_true_rewards = rb.sample(args.irl_batch_size)
+            irl_info = {"learner_mu": reward_net(l_obs, l_actions)[0]}
+        else:
+            for _ in range(args.irl_updates):
+                # Algorithm 1, line 5: a random minibatch of learner pairs from B
+                l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
+                # Algorithm 1, line 6: a random minibatch of expert pairs
+                idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
+                expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
+                # Algorithm 1, lines 7-8: a classifier step and a reward step
+                irl_info = irl_update(
+                    classifier,
+                    reward_net,
+                    classifier_optimizer,
+                    reward_optimizer,
+                    agent.value,
+                    expert_batch,
+                    (l_obs, l_actions, l_next_obs, l_terminations),
+                    args,
+                )
 
         # Algorithm 1, line 9: update pi_psi by PPO on the learned reward, recomputed from the updated R_phi
         with torch.no_grad():
@@ -670,21 +734,27 @@ if __name__ == "__main__":
 
         # once an iteration: the last updates' figures
         metrics = {k: float(v) for k, v in {**irl_info, **ppo_info}.items() if k != "learner_mu"}
-        metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"], l_true_rewards)
+        metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
         metrics["charts/SPS"] = global_step / (time.time() - start_time)
         for key, val in metrics.items():
             writer.add_scalar(key, val, global_step)
 
         if global_step >= next_eval or global_step + batch_size > args.total_timesteps:
             next_eval += args.eval_freq
-            eval_returns = evaluate(agent, args.env_id, eval_seeds, device)
+            eval_returns, _ = evaluate(agent, args.env_id, eval_seeds, device)
             writer.add_scalar("eval/return_mean", eval_returns.mean(), global_step)
             writer.add_scalar("eval/return_std", eval_returns.std(), global_step)
             writer.add_scalar("eval/ile", ile(eval_returns), global_step)
+            accuracy = (
+                ""
+                if args.reward_checkpoint
+                else "  classifier acc E/L {:.2f}/{:.2f}".format(
+                    metrics["irl/expert_accuracy"], metrics["irl/learner_accuracy"]
+                )
+            )
             print(
                 f"step {global_step:>8d}  eval return {eval_returns.mean():9.2f} +- {eval_returns.std():7.2f}  "
-                f"SPS {metrics['charts/SPS']:5.0f}  classifier acc E/L {metrics['irl/expert_accuracy']:.2f}/"
-                f"{metrics['irl/learner_accuracy']:.2f}  reward-true corr {metrics['irl/reward_true_corr']:+.2f}",
+                f"SPS {metrics['charts/SPS']:5.0f}{accuracy}  reward-true corr {metrics['irl/reward_true_corr']:+.2f}",
                 flush=True,
             )
             if eval_returns.mean() > best_return:  # the paper keeps each seed's best-return model
@@ -703,8 +773,12 @@ if __name__ == "__main__":
     # Final evaluation of the best checkpoint (paper, Sec. 5): 50 episodes from the demonstrations' starts
     agent.load_state_dict(best["agent"])
     video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
-    returns = evaluate(agent, args.env_id, final_seeds, device, video_folder)
-    random_returns = random_policy_returns(args.env_id, final_seeds)
+    returns, learner_transitions = evaluate(agent, args.env_id, final_seeds, device, video_folder)
+    random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds)
+    # The best checkpoint's R_phi against the true reward, on a fixed set of transitions: the demonstrations, the
+    # random-action episodes and the final evaluation's episodes (README, "Judging the learned reward")
+    reward_net.load_state_dict(best["reward_net"])
+    agreement = reward_agreement(reward_net, [demos, random_transitions, learner_transitions], n_actions, device)
     expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())
     summary = {
         "env_id": args.env_id,
@@ -721,6 +795,7 @@ if __name__ == "__main__":
         "ile": ile(returns),
         "ile_episodes": min(len(returns), len(expert_returns)),
         "final_eval_episodes": len(returns),
+        **agreement,
         "sps": sps,
         "wall_time_s": time.time() - start_time,
         "args": asdict(args),

@@ -90,6 +90,9 @@ class Args:
     """expert and learner minibatch size of each classifier and reward update (each side)"""
     irl_updates: int = 10
     """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
+    reward_checkpoint: str | None = None
+    """reward transfer: a VLB-IRL run's best.pt (or final.pt) whose R_phi, frozen, a fresh learner trains on (Algorithm
+    1 without lines 5-8: no classifier or reward updates)"""
 
     # SAC learner (paper, Appendix table "learner policy for Assistive Gym")
     rollout_steps: int = 1000
@@ -291,6 +294,7 @@ class RewardNet(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
         super().__init__()
+        self.hidden = tuple(hidden)
         self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
 
@@ -479,11 +483,55 @@ def sac_target(reward_net: RewardNet, actor: Actor, qf_target: TwinQ, alpha, obs
     return rewards + args.gamma * (1.0 - terminations) * soft_value(actor, qf_target, next_obs, alpha)
 
 
-def pearson(x: torch.Tensor, y: torch.Tensor) -> float:
+def pearson(x: np.ndarray, y: np.ndarray) -> float:
     """Pearson correlation; NaN where either side is constant (InvertedPendulum's reward is always 1)."""
-    x, y = x - x.mean(), y - y.mean()
-    norm = x.norm() * y.norm()
-    return float((x * y).sum() / norm) if norm > 0 else math.nan
+    x, y = np.asarray(x, np.float64) - np.mean(x), np.asarray(y, np.float64) - np.mean(y)
+    norm = np.linalg.norm(x) * np.linalg.norm(y)
+    return float(x @ y / norm) if norm > 0 else math.nan
+
+
+def ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 0..n-1 of x, ties sharing their mean rank (as Spearman's correlation wants)."""
+    order = np.argsort(x, kind="stable")
+    first = np.r_[True, x[order][1:] != x[order][:-1]]  # where each run of equal values starts, in sorted order
+    starts = np.flatnonzero(first)
+    mean_rank = (starts + np.r_[starts[1:], len(x)] - 1) / 2.0
+    out = np.empty(len(x))
+    out[order] = mean_rank[np.cumsum(first) - 1]
+    return out
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation: Pearson's of the ranks."""
+    return pearson(ranks(np.asarray(x)), ranks(np.asarray(y)))
+
+
+@torch.no_grad()
+def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarray]], device: torch.device) -> dict:
+    """R_phi's mean against the true reward over the given transitions together: Pearson and Spearman correlation."""
+    obs, actions, true = (np.concatenate([t[k] for t in transitions]) for k in ("obs", "actions", "rewards"))
+    mu = reward_net(*(torch.as_tensor(x, dtype=torch.float32, device=device) for x in (obs, actions)))[0].cpu().numpy()
+    return {"reward_pearson": pearson(mu, true), "reward_spearman": spearman(mu, true), "reward_transitions": len(true)}
+
+
+def load_reward_net(path: str, env_id: str, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
+    """R_phi of --reward-checkpoint (a VLB-IRL run's best.pt or final.pt), frozen."""
+    if not os.path.exists(path):
+        raise ValueError(f"--reward-checkpoint {path} does not exist; give the best.pt of a VLB-IRL run (runs/.../best.pt)")
+    try:
+        ckpt = torch.load(path, map_location=device, weights_only=True)
+    except Exception as e:
+        raise ValueError(
+            f"--reward-checkpoint {path} is not a torch checkpoint ({type(e).__name__}); give a run's best.pt"
+        ) from None
+    if not isinstance(ckpt, dict) or not {"reward_net", "args"} <= set(ckpt):
+        raise ValueError(f"--reward-checkpoint {path} holds no reward_net and args: give a VLB-IRL run's best.pt or final.pt")
+    state, run_args = ckpt["reward_net"], ckpt["args"]
+    if run_args["env_id"] != env_id:
+        raise ValueError(f"--reward-checkpoint {path} holds a reward learned on {run_args['env_id']}, not on {env_id}")
+    reward_net = RewardNet(obs_dim, act_dim, tuple(run_args["irl_hidden_sizes"])).to(device)
+    reward_net.load_state_dict(state)
+    return reward_net.requires_grad_(False)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -554,30 +602,35 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
 
 
 @torch.no_grad()
-def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None = None):
     """True undiscounted return of one episode from each reset seed (the action space seeded by it too), with the
-    actions act(obs, env), and the episode's task success: Assistive Gym's info["task_success"] at its last step,
-    NaN for an env that reports none. With a video folder, the first episode is recorded."""
+    actions act(obs, env), the episode's task success (Assistive Gym's info["task_success"] at its last step, NaN for
+    an env that reports none) and the episodes' transitions (obs, actions, true rewards). With a video folder, the
+    first episode is recorded."""
     env = make_base_env(env_id, render_mode="rgb_array" if video_folder else None)
     if video_folder:
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
-    returns, successes = [], []
+    returns, successes, transitions = [], [], {"obs": [], "actions": [], "rewards": []}
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         env.action_space.seed(seed)
         done, ret = False, 0.0
         while not done:
-            obs, reward, terminated, truncated, info = env.step(act(obs, env))
+            action = act(obs, env)
+            transitions["obs"].append(obs)
+            transitions["actions"].append(action)
+            obs, reward, terminated, truncated, info = env.step(action)
+            transitions["rewards"].append(float(reward))
             ret += float(reward)
             done = terminated or truncated
         returns.append(ret)
         successes.append(float(info.get("task_success", math.nan)))
     env.close()
-    return np.array(returns), np.array(successes)
+    return np.array(returns), np.array(successes), {k: np.array(v) for k, v in transitions.items()}
 
 
 def evaluate(actor: Actor, env_id: str, seeds: list[int], device: torch.device, video_folder: str | None = None):
-    """True return and task success of the deterministic policy, one episode from each reset seed."""
+    """True return, task success and transitions of the deterministic policy, one episode from each reset seed."""
     return episode_returns(
         env_id,
         seeds,
@@ -586,9 +639,10 @@ def evaluate(actor: Actor, env_id: str, seeds: list[int], device: torch.device, 
     )
 
 
-def random_policy_returns(env_id: str, seeds: list[int]) -> np.ndarray:
-    """True return of uniformly random actions from the same starts: the 0 of the normalized score."""
-    return episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample())[0]
+def random_policy_returns(env_id: str, seeds: list[int]):
+    """True return of uniformly random actions from the same starts (the 0 of the normalized score), and transitions."""
+    returns, _, transitions = episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample())
+    return returns, transitions
 
 
 def new_run_dir(args: Args) -> tuple[str, str]:
@@ -633,6 +687,13 @@ if __name__ == "__main__":
         fail(str(e))
     if args.capture_video and is_assistive(args.env_id):
         fail(f"--capture-video works with gymnasium envs only, not the Assistive Gym env {args.env_id}")
+    obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
+    if args.reward_checkpoint:
+        try:
+            frozen_reward = load_reward_net(args.reward_checkpoint, args.env_id, obs_dim, act_dim, device)
+        except ValueError as e:
+            fail(str(e))
+        args.irl_hidden_sizes = frozen_reward.hidden  # the checkpoint's, so that this run's own checkpoints reload
     if args.capture_video:
         try:
             import moviepy  # noqa: F401  (gymnasium's RecordVideo writes through it)
@@ -649,7 +710,6 @@ if __name__ == "__main__":
     writer = SummaryWriter(run_dir)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
 
-    obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
     low, high = env.action_space.low, env.action_space.high
     action_low, action_high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
 
@@ -666,7 +726,7 @@ if __name__ == "__main__":
     target_entropy = -float(act_dim) if args.target_entropy is None else args.target_entropy
     rb = ReplayBuffer(min(args.buffer_size, args.total_timesteps), obs_dim, act_dim, device)
     classifier = Classifier(obs_dim, act_dim, args.irl_hidden_sizes).to(device)
-    reward_net = RewardNet(obs_dim, act_dim, args.irl_hidden_sizes).to(device)
+    reward_net = frozen_reward if args.reward_checkpoint else RewardNet(obs_dim, act_dim, args.irl_hidden_sizes).to(device)
     classifier_optimizer = torch.optim.Adam(classifier.parameters(), lr=args.classifier_lr)
     reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
 
@@ -731,23 +791,27 @@ if __name__ == "__main__":
         if global_step < args.learning_starts:
             continue
 
-        for _ in range(args.irl_updates):
-            # Algorithm 1, line 5: a random minibatch of learner pairs from B
-            l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
-            # Algorithm 1, line 6: a random minibatch of expert pairs
-            idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
-            expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
-            # Algorithm 1, lines 7-8: a classifier step and a reward step
-            irl_info = irl_update(
-                classifier,
-                reward_net,
-                classifier_optimizer,
-                reward_optimizer,
-                value,
-                expert_batch,
-                (l_obs, l_actions, l_next_obs, l_terminations),
-                args,
-            )
+        if args.reward_checkpoint:  # reward transfer: R_phi is frozen, and Algorithm 1, lines 5-8 are left out
+            l_obs, l_actions, _, _, l_true_rewards = rb.sample(args.irl_batch_size)
+            irl_info = {"learner_mu": reward_net(l_obs, l_actions)[0]}
+        else:
+            for _ in range(args.irl_updates):
+                # Algorithm 1, line 5: a random minibatch of learner pairs from B
+                l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
+                # Algorithm 1, line 6: a random minibatch of expert pairs
+                idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
+                expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
+                # Algorithm 1, lines 7-8: a classifier step and a reward step
+                irl_info = irl_update(
+                    classifier,
+                    reward_net,
+                    classifier_optimizer,
+                    reward_optimizer,
+                    value,
+                    expert_batch,
+                    (l_obs, l_actions, l_next_obs, l_terminations),
+                    args,
+                )
 
         # Algorithm 1, line 9: update pi_psi by SAC on the learned reward, recomputed from R_phi at each step
         for _ in range(args.gradient_steps):
@@ -772,7 +836,7 @@ if __name__ == "__main__":
 
         # once an iteration: the last updates' figures
         metrics = {k: float(v) for k, v in irl_info.items() if k != "learner_mu"}
-        metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"], l_true_rewards)
+        metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
         metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
         metrics["losses/alpha"], metrics["losses/entropy"] = log_alpha.exp().item(), -log_prob.mean().item()
         if args.autotune:
@@ -783,16 +847,22 @@ if __name__ == "__main__":
 
         if global_step >= next_eval or global_step >= args.total_timesteps:
             next_eval += args.eval_freq
-            returns, successes = evaluate(actor, args.env_id, eval_seeds, device)
+            returns, successes, _ = evaluate(actor, args.env_id, eval_seeds, device)
             writer.add_scalar("eval/return_mean", returns.mean(), global_step)
             writer.add_scalar("eval/return_std", returns.std(), global_step)
             writer.add_scalar("eval/ile", ile(returns), global_step)
             if not np.isnan(successes).all():
                 writer.add_scalar("eval/task_success", successes.mean(), global_step)
+            accuracy = (
+                ""
+                if args.reward_checkpoint
+                else "  classifier acc E/L {:.2f}/{:.2f}".format(
+                    metrics["irl/expert_accuracy"], metrics["irl/learner_accuracy"]
+                )
+            )
             print(
                 f"step {global_step:>8d}  eval return {returns.mean():9.2f} +- {returns.std():7.2f}  "
-                f"SPS {metrics['charts/SPS']:5.0f}  classifier acc E/L {metrics['irl/expert_accuracy']:.2f}/"
-                f"{metrics['irl/learner_accuracy']:.2f}  reward-true corr {metrics['irl/reward_true_corr']:+.2f}",
+                f"SPS {metrics['charts/SPS']:5.0f}{accuracy}  reward-true corr {metrics['irl/reward_true_corr']:+.2f}",
                 flush=True,
             )
             if returns.mean() > best_return:  # the paper keeps each seed's best-return model
@@ -813,8 +883,12 @@ if __name__ == "__main__":
     # Final evaluation of the best checkpoint (paper, Sec. 5): 50 episodes from the demonstrations' starts
     actor.load_state_dict(best["actor"])
     video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
-    returns, successes = evaluate(actor, args.env_id, final_seeds, device, video_folder)
-    random_returns = random_policy_returns(args.env_id, final_seeds)
+    returns, successes, learner_transitions = evaluate(actor, args.env_id, final_seeds, device, video_folder)
+    random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds)
+    # The best checkpoint's R_phi against the true reward, on a fixed set of transitions: the demonstrations, the
+    # random-action episodes and the final evaluation's episodes (README, "Judging the learned reward")
+    reward_net.load_state_dict(best["reward_net"])
+    agreement = reward_agreement(reward_net, [demos, random_transitions, learner_transitions], device)
     expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())
     summary = {
         "env_id": args.env_id,
@@ -831,6 +905,7 @@ if __name__ == "__main__":
         "ile": ile(returns),
         "ile_episodes": min(len(returns), len(expert_returns)),
         "final_eval_episodes": len(returns),
+        **agreement,
         # Assistive Gym's goal: the share of final-evaluation episodes that reached it (None: the env reports none)
         "task_success_mean": None if np.isnan(successes).all() else float(successes.mean()),
         "sps": sps,
