@@ -230,6 +230,9 @@ if __name__ == "__main__":
     except gym.error.Error as e:
         fail(f"cannot make --env-id {args.env_id}: {e}")
     demos, data = load_transitions(args.expert_data, probe)
+    batch = args.bc_batch_size if args.method == "bc" else args.demo_batch_size
+    if args.method != "airl_transfer" and batch > len(demos):
+        fail(f"{args.expert_data} holds {len(demos)} transitions, fewer than a batch ({batch}): use more demonstrations")
     venv = make_venv(args.env_id, args.num_envs, args.seed)
     frozen = load_reward(args.reward_checkpoint, venv, args.env_id) if args.method == "airl_transfer" else None
 

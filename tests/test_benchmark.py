@@ -1,0 +1,198 @@
+"""benchmark/: the GAIL, AIRL and BC baselines, the grid runner and the aggregator, on budgets of seconds."""
+
+import glob
+import importlib.util
+import json
+import os
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import ROOT, TINY_ENV, error_line, run_script
+from torch.utils.tensorboard import SummaryWriter
+
+
+def load(name: str):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, "benchmark", f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+baselines, grid, aggregate = load("baselines"), load("grid"), load("aggregate")
+
+# what the tables read, in the summary.json of every method
+SUMMARY_KEYS = {"env_id", "seed", "total_timesteps", "eval_return_mean", "eval_return_std", "best_eval_return"}
+SUMMARY_KEYS |= {"expert_return_mean", "random_return_mean", "normalized_score", "ile", "reward_pearson", "reward_spearman"}
+SUMMARY_KEYS |= {"wall_time_s", "args"}
+TINY_BASELINE = (
+    *("--env-id", TINY_ENV, "--total-timesteps", "512", "--num-envs", "2", "--num-steps", "128", "--batch-size", "64"),
+    *("--n-epochs", "1", "--demo-batch-size", "8", "--eval-freq", "256", "--eval-episodes", "1"),
+    *("--final-eval-episodes", "2", "--bc-epochs", "1", "--bc-batch-size", "8"),
+)
+
+
+# ----- benchmark/baselines.py -----
+
+
+def test_transitions_are_the_demonstrations_with_terminations_as_dones(tiny_demos, tmp_path):
+    env = gym.make(TINY_ENV)
+    transitions, data = baselines.load_transitions(tiny_demos, env)
+    np.testing.assert_array_equal(transitions.obs, data["obs"])
+    np.testing.assert_array_equal(transitions.acts, data["actions"])
+    np.testing.assert_array_equal(transitions.next_obs, data["next_obs"])
+    np.testing.assert_array_equal(transitions.dones, data["terminations"].astype(bool))  # not the time-limit ends
+    # the compact layout (no next_obs, one final_obs per episode) gives the same transitions
+    compact = {k: v for k, v in data.items() if k != "next_obs"}
+    compact["final_obs"] = data["next_obs"][np.cumsum(data["episode_lengths"]) - 1]
+    np.savez(tmp_path / "compact.npz", **compact)
+    again, _ = baselines.load_transitions(str(tmp_path / "compact.npz"), env)
+    np.testing.assert_array_equal(again.next_obs, transitions.next_obs)
+
+
+def summary_of(runs) -> tuple[str, dict]:
+    (run_dir,) = glob.glob(str(runs / "*"))
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        return run_dir, json.load(f)
+
+
+@pytest.mark.parametrize("method", ["gail", "bc"])
+def test_baseline_runs_write_the_vlbirl_summary(method, tiny_demos, tmp_path):
+    runs = tmp_path / "runs"
+    run_script(
+        "benchmark/baselines.py", "--method", method, *TINY_BASELINE, "--expert-data", tiny_demos, "--runs-dir", str(runs)
+    )
+    run_dir, summary = summary_of(runs)
+    assert SUMMARY_KEYS <= set(summary) and summary["final_eval_episodes"] == 2
+    expert, rand = summary["expert_return_mean"], summary["random_return_mean"]
+    assert summary["normalized_score"] == pytest.approx((summary["eval_return_mean"] - rand) / (expert - rand))
+    assert summary["total_timesteps"] == (512 if method == "gail" else 0)  # BC takes no env steps
+    assert (summary["reward_pearson"] is None) == (method == "bc")  # BC learns no reward
+    logged = aggregate.scalars(run_dir, "eval/return_mean")
+    assert len(logged[0]) == (2 if method == "gail" else 1)  # gail: at 256 and 512 steps; bc: after its one epoch
+
+
+def test_airl_reward_transfers_to_a_fresh_learner(tiny_demos, tmp_path):
+    flags = (*TINY_BASELINE, "--expert-data", tiny_demos)
+    run_script("benchmark/baselines.py", "--method", "airl", *flags, "--runs-dir", str(tmp_path / "airl"))
+    airl_dir, _ = summary_of(tmp_path / "airl")
+    reward = os.path.join(airl_dir, "reward.pt")
+    run_script(
+        "benchmark/baselines.py",
+        "--method",
+        "airl_transfer",
+        *flags,
+        "--reward-checkpoint",
+        reward,
+        "--runs-dir",
+        str(tmp_path / "tr"),
+    )
+    _, summary = summary_of(tmp_path / "tr")
+    assert summary["args"]["reward_checkpoint"] == reward and summary["total_timesteps"] >= 512
+    line = error_line("benchmark/baselines.py", "--method", "airl_transfer", *flags, "--runs-dir", str(tmp_path / "x"))
+    assert "--reward-checkpoint" in line and "reward.pt" in line
+
+
+def test_baseline_bad_input(tiny_demos, tmp_path):
+    line = error_line("benchmark/baselines.py", "--env-id", TINY_ENV, "--expert-data", str(tmp_path / "none.npz"))
+    assert "collect_experts.py --env-id InvertedPendulum-v4" in line
+    line = error_line("benchmark/baselines.py", "--env-id", TINY_ENV, "--expert-data", tiny_demos, "--runs-dir", str(tmp_path))
+    assert "fewer than a batch (1024)" in line
+    line = error_line(
+        "benchmark/baselines.py", "--env-id", "Hopper-v4", "--expert-data", tiny_demos, "--runs-dir", str(tmp_path)
+    )
+    assert "(4,)" in line and "(11,)" in line  # both shapes
+
+
+# ----- benchmark/grid.py -----
+
+
+def test_grid_skips_finished_cells_and_chains_transfers(tmp_path):
+    out = str(tmp_path / "grid")
+    flags = ("--envs", TINY_ENV, "--seeds", "1", "--steps", "1000", "--out", out, "--dry-run")
+    proc = run_script("benchmark/grid.py", *flags)
+    assert proc.stdout.splitlines()[0] == f"12 runs to go in {out}"  # 6 methods x 2 demo kinds
+    assert (
+        f"vlbirl_td3.py --env-id {TINY_ENV} --expert-data experts/{TINY_ENV}-noisy.npz --total-timesteps 1000" in proc.stdout
+    )
+    assert "after its vlbirl run" in proc.stdout and "after its airl run" in proc.stdout
+    # a finished vlbirl run: its cell is skipped, and its transfer cell takes that run's best.pt
+    run_dir = os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1), "run_a")
+    os.makedirs(run_dir)
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump({}, f)
+    proc = run_script("benchmark/grid.py", *flags)
+    assert proc.stdout.splitlines()[0] == f"11 runs to go in {out}"
+    assert f"--reward-checkpoint {os.path.join(run_dir, 'best.pt')}" in proc.stdout
+
+
+def test_grid_bad_input():
+    assert "unknown --methods dagger" in error_line("benchmark/grid.py", "--methods", "vlbirl", "dagger", "--dry-run")
+    assert "give --steps" in error_line("benchmark/grid.py", "--envs", "Walker2d-v4", "--dry-run")
+    assert "make them with collect_experts.py" in error_line(
+        "benchmark/grid.py", "--envs", "Pusher-v5", "--steps", "9", "--dry-run"
+    )
+
+
+def test_script_for_env():
+    assert grid.script_for("LunarLander-v3") == "vlbirl_ppo.py"
+    assert grid.script_for("FeedingSawyer-v1") == "vlbirl_sac_assistive.py"
+    assert grid.script_for("Hopper-v4") == "vlbirl_td3.py"
+
+
+# ----- benchmark/aggregate.py -----
+
+
+def fake_run(out: str, env_id: str, demos: str, method: str, seed: int, ret: float, curve: list[float]):
+    run_dir = os.path.join(grid.cell_dir(out, env_id, demos, method, seed), f"{env_id}__{method}__{seed}__0")
+    writer = SummaryWriter(run_dir)
+    for i, value in enumerate(curve):
+        writer.add_scalar("eval/return_mean", value, 1000 * (i + 1))
+        writer.add_scalar("eval/ile", 100.0 - value, 1000 * (i + 1))
+    writer.close()
+    summary = {"env_id": env_id, "seed": seed, "total_timesteps": 2000, "eval_return_mean": ret, "eval_return_std": 1.0}
+    summary |= {"best_eval_return": ret, "best_step": 2000, "expert_return_mean": 100.0, "expert_return_std": 0.0}
+    summary |= {"random_return_mean": 0.0, "normalized_score": ret / 100.0, "ile": 1.0, "reward_pearson": 0.5}
+    summary |= {"reward_spearman": 0.4, "sps": 1.0, "wall_time_s": 60.0}
+    with open(os.path.join(run_dir, "summary.json"), "w") as f:
+        json.dump(summary, f)
+
+
+def test_aggregate_marks_the_best_and_the_methods_welch_cannot_tell_apart(tmp_path):
+    gdir, out = str(tmp_path / "grid"), str(tmp_path / "results")
+    returns = {"vlbirl": [90.0, 91.0, 92.0], "gail": [89.0, 92.0, 93.5], "airl": [10.0, 11.0, 12.0], "bc": [50, 51, 52]}
+    for method, values in returns.items():
+        for seed, ret in enumerate(values, 1):
+            fake_run(gdir, TINY_ENV, "optimal", method, seed, ret, [ret / 2, ret])
+    proc = run_script("benchmark/aggregate.py", "--grid", gdir, "--out", out)
+    assert "from 12 runs" in proc.stdout
+    with open(os.path.join(out, "tables.md")) as f:
+        text = f.read()
+    returns_table = text.split("### True return")[1].split("###")[0]
+    rows = {line.split(" | ")[0][2:]: line for line in returns_table.splitlines() if line.startswith("| ")}
+    best = np.mean(returns["gail"])
+    assert f"**{best:.1f} +- {np.std(returns['gail']):.1f}**" in rows["GAIL"]
+    assert rows["VLB-IRL"].rstrip(" |").endswith("†")  # p ~ 0.7: not told apart from GAIL
+    assert "†" not in rows["AIRL"] and "†" not in rows["BC"]  # far below: different at p < 0.01
+    assert "| random | 0.0 +- 0.0 |" in text and "| expert | 100.0 +- 0.0 |" in text
+    assert "## Noisy demonstrations" not in text  # no noisy runs, no noisy table
+    with open(os.path.join(out, "runs.csv")) as f:
+        assert len(f.read().splitlines()) == 13
+    for png in ("curves_optimal.png", "ile_optimal.png"):
+        assert os.path.getsize(os.path.join(out, png)) > 5000
+
+
+def test_welch_p():
+    assert aggregate.welch_p([1.0, 2.0, 3.0], [1.0, 2.0, 3.0]) == pytest.approx(1.0)
+    assert aggregate.welch_p([1.0, 1.1, 0.9], [9.0, 9.1, 8.9]) < 1e-4
+    assert np.isnan(aggregate.welch_p([1.0], [2.0, 3.0]))  # one run: no test
+    assert aggregate.welch_p([5.0, 5.0], [5.0, 5.0]) == 1.0 and aggregate.welch_p([5.0, 5.0], [6.0, 6.0]) == 0.0
+
+
+def test_aggregate_without_runs(tmp_path):
+    assert "run benchmark/grid.py first" in error_line("benchmark/aggregate.py", "--grid", str(tmp_path))
+
+
+def test_python_is_the_same_for_the_grid_runs():
+    assert grid.command(grid.Args(out="/nonexistent"), TINY_ENV, "optimal", "gail", 1, 100)[0] == sys.executable

@@ -1,0 +1,113 @@
+"""The learned reward judged on its own, in all three scripts: agreement with the true reward (Pearson, Spearman) and
+reward transfer (--reward-checkpoint: a fresh learner on a frozen R_phi)."""
+
+import glob
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+from conftest import CONTINUOUS_ARM_ENV, DISCRETE_ENV, TINY_ENV, error_line, run_script
+from scipy.stats import pearsonr, spearmanr
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import vlbirl_ppo
+import vlbirl_sac_assistive
+import vlbirl_td3
+
+MODULES = (vlbirl_td3, vlbirl_ppo, vlbirl_sac_assistive)
+
+TD3 = (
+    *("--env-id", TINY_ENV, "--total-timesteps", "400", "--learning-starts", "200", "--rollout-steps", "200"),
+    *("--gradient-steps", "10", "--irl-updates", "3", "--eval-freq", "200", "--eval-episodes", "2"),
+    *("--final-eval-episodes", "3", "--hidden-sizes", "32", "32"),
+)
+PPO = (
+    *("--env-id", DISCRETE_ENV, "--total-timesteps", "1024", "--num-envs", "2", "--num-steps", "256"),
+    *("--update-epochs", "1", "--eval-freq", "512", "--eval-episodes", "1", "--final-eval-episodes", "2"),
+)
+SAC = (
+    *("--env-id", CONTINUOUS_ARM_ENV, "--total-timesteps", "400", "--learning-starts", "200", "--rollout-steps", "200"),
+    *("--gradient-steps", "10", "--irl-updates", "3", "--eval-freq", "200", "--eval-episodes", "2"),
+    *("--final-eval-episodes", "2", "--hidden-sizes", "32", "32", "--irl-hidden-sizes", "8", "8"),
+)
+SCRIPTS = {"td3": ("vlbirl_td3.py", TD3, "tiny_demos"), "ppo": ("vlbirl_ppo.py", PPO, "tiny_discrete_demos")}
+SCRIPTS["sac"] = ("vlbirl_sac_assistive.py", SAC, "tiny_sac_demos")
+
+
+@pytest.mark.parametrize("module", MODULES, ids=lambda m: m.__name__)
+def test_correlations_match_scipy(module):
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 5, 200).astype(float)  # many ties
+    y = x + rng.normal(0, 2, 200)
+    assert module.pearson(x, y) == pytest.approx(pearsonr(x, y)[0], abs=1e-12)
+    assert module.spearman(x, y) == pytest.approx(spearmanr(x, y)[0], abs=1e-12)
+    np.testing.assert_allclose(module.ranks(np.array([3.0, 1.0, 3.0, 2.0])), [2.5, 0.0, 2.5, 1.0])
+    # a monotone but nonlinear learned reward agrees perfectly in rank, not linearly
+    assert module.spearman(np.exp(3 * y), y) == pytest.approx(1.0)
+    assert module.pearson(np.exp(3 * y), y) < 0.9
+    assert np.isnan(module.pearson(np.ones(5), np.arange(5.0)))  # a constant true reward (InvertedPendulum)
+
+
+def test_reward_agreement_is_over_all_given_transitions():
+    torch.manual_seed(0)
+    net = vlbirl_td3.RewardNet(3, 2, (8,))
+    a = {"obs": np.random.randn(10, 3), "actions": np.random.randn(10, 2)}
+    b = {"obs": np.random.randn(5, 3), "actions": np.random.randn(5, 2)}
+    with torch.no_grad():  # the true reward here is a monotone function of the learned one
+        for t in (a, b):
+            t["rewards"] = np.tanh(net(torch.as_tensor(t["obs"]).float(), torch.as_tensor(t["actions"]).float())[0].numpy())
+    out = vlbirl_td3.reward_agreement(net, [a, b], torch.device("cpu"))
+    assert out["reward_transitions"] == 15
+    assert out["reward_spearman"] == pytest.approx(1.0) and 0.9 < out["reward_pearson"] <= 1.0 + 1e-9
+
+
+def run(script: str, flags: tuple, demos: str, runs, *extra: str) -> tuple[str, dict]:
+    run_script(script, *flags, "--expert-data", demos, "--runs-dir", str(runs), *extra)
+    (run_dir,) = glob.glob(str(runs / "*"))
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        return run_dir, json.load(f)
+
+
+@pytest.mark.parametrize("learner", ["td3", "ppo", "sac"])
+def test_reward_transfer_trains_a_fresh_learner_on_the_frozen_reward(learner, request, tmp_path):
+    script, flags, fixture = SCRIPTS[learner]
+    demos = request.getfixturevalue(fixture)
+    source_dir, source = run(script, flags, demos, tmp_path / "irl")
+    with np.load(demos, allow_pickle=False) as f:
+        demo_rows = len(f["obs"])
+    # the agreement covers the demonstrations, the random-action episodes and the final evaluation's episodes
+    assert source["reward_transitions"] > demo_rows + 2
+    for key in ("reward_pearson", "reward_spearman"):
+        assert np.isnan(source[key]) or -1.0 <= source[key] <= 1.0
+
+    source_reward = torch.load(os.path.join(source_dir, "best.pt"), weights_only=True)["reward_net"]
+    ckpt = os.path.join(source_dir, "best.pt")
+    run_dir, summary = run(script, flags, demos, tmp_path / "transfer", "--reward-checkpoint", ckpt, "--seed", "2")
+    assert summary["args"]["reward_checkpoint"] == ckpt and "reward_pearson" in summary
+    transferred = torch.load(os.path.join(run_dir, "best.pt"), weights_only=True)
+    for name, tensor in source_reward.items():  # no reward updates: R_phi is the checkpoint's, bit for bit
+        torch.testing.assert_close(transferred["reward_net"][name], tensor, rtol=0, atol=0)
+    acc = EventAccumulator(run_dir)
+    acc.Reload()
+    tags = acc.Tags()["scalars"]
+    assert "eval/return_mean" in tags and "irl/reward_true_corr" in tags
+    assert "irl/reverse_kl" not in tags and "losses/classifier_loss" not in tags  # Algorithm 1, lines 5-8 left out
+    # a transfer run's own best.pt transfers again
+    run(script, flags, demos, tmp_path / "again", "--reward-checkpoint", os.path.join(run_dir, "best.pt"))
+
+
+def test_reward_checkpoint_errors(tiny_demos, tiny_sac_demos, tmp_path):
+    base = (*TD3, "--expert-data", tiny_demos, "--runs-dir", str(tmp_path / "runs"))
+    line = error_line("vlbirl_td3.py", *base, "--reward-checkpoint", str(tmp_path / "none.pt"))
+    assert "does not exist" in line and "best.pt" in line
+    line = error_line("vlbirl_td3.py", *base, "--reward-checkpoint", os.path.join(os.path.dirname(__file__), "conftest.py"))
+    assert "not a torch checkpoint" in line
+    expert_ckpt = tiny_demos.replace(".npz", ".pt")  # an expert checkpoint of collect_experts.py: no reward in it
+    assert "holds no reward_net" in error_line("vlbirl_td3.py", *base, "--reward-checkpoint", expert_ckpt)
+    source_dir, _ = run("vlbirl_td3.py", TD3, tiny_demos, tmp_path / "irl")
+    sac = (*SAC, "--expert-data", tiny_sac_demos, "--runs-dir", str(tmp_path / "runs"))
+    line = error_line("vlbirl_sac_assistive.py", *sac, "--reward-checkpoint", os.path.join(source_dir, "best.pt"))
+    assert f"learned on {TINY_ENV}, not on {CONTINUOUS_ARM_ENV}" in line
+    assert not os.path.exists(tmp_path / "runs")  # bad input makes no run folder
