@@ -32,6 +32,9 @@ import torch
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from vlbirl_td3 import pearson, spearman  # noqa: E402  (the same correlations as the VLB-IRL scripts')
+
 try:
     from imitation.algorithms import bc
     from imitation.algorithms.adversarial.airl import AIRL
@@ -165,24 +168,6 @@ def episode_returns(env_id: str, seeds: list[int], act) -> tuple[np.ndarray, dic
     return np.array(returns), {k: np.array(v) for k, v in steps.items()}
 
 
-def pearson(x: np.ndarray, y: np.ndarray) -> float:
-    """Pearson correlation; NaN where either side is constant (InvertedPendulum's reward is always 1)."""
-    x, y = np.asarray(x, np.float64) - np.mean(x), np.asarray(y, np.float64) - np.mean(y)
-    norm = np.linalg.norm(x) * np.linalg.norm(y)
-    return float(x @ y / norm) if norm > 0 else math.nan
-
-
-def ranks(x: np.ndarray) -> np.ndarray:
-    """Ranks 0..n-1 of x, ties sharing their mean rank (as Spearman's correlation wants)."""
-    order = np.argsort(x, kind="stable")
-    first = np.r_[True, x[order][1:] != x[order][:-1]]
-    starts = np.flatnonzero(first)
-    mean_rank = (starts + np.r_[starts[1:], len(x)] - 1) / 2.0
-    out = np.empty(len(x))
-    out[order] = mean_rank[np.cumsum(first) - 1]
-    return out
-
-
 def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarray]]) -> dict:
     """The learned reward against the true reward over the given transitions together: Pearson and Spearman."""
     obs, actions, next_obs, true, dones = (
@@ -191,7 +176,7 @@ def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarr
     learned = reward_net.predict(obs, actions, next_obs, dones.astype(bool))
     return {
         "reward_pearson": pearson(learned, true),
-        "reward_spearman": pearson(ranks(learned), ranks(true)),
+        "reward_spearman": spearman(learned, true),
         "reward_transitions": len(true),
     }
 
