@@ -5,7 +5,7 @@ Each cell is one run of a VLB-IRL script or of benchmark/baselines.py, in its ow
 A cell whose summary.json exists is skipped, so an interrupted grid resumes where it stopped; a cell whose run
 failed or was stopped is run again in a new run folder beside the old one (nothing is deleted). The transfer
 methods train a fresh learner on the frozen reward of the same cell's vlbirl (best.pt) or airl (reward.pt) run.
-Tables and plots: `python benchmark/aggregate.py --grid {out}`.
+At the end it runs `python benchmark/aggregate.py --grid {out} --out {tables}` for the tables and plots.
 
     python benchmark/grid.py --budget reduced --jobs 2      # this machine, 2 CPU cores
     python benchmark/grid.py --budget full                  # the paper's 1M env steps
@@ -52,6 +52,8 @@ class Args:
     """runs at a time (one torch thread each)"""
     out: str = "benchmark/results/grid"
     """the grid's folder"""
+    tables: str = "benchmark/results"
+    """where benchmark/aggregate.py writes the tables and plots at the end"""
     dry_run: bool = False
     """print the commands of the cells left to run, and run nothing"""
 
@@ -189,4 +191,5 @@ if __name__ == "__main__":
     record.update(wall_time_s=time.time() - start, runs_failed=len(failed))
     save_record()
     print(f"grid finished in {(time.time() - start) / 60:.1f} min; {len(failed)} failed", flush=True)
-    sys.exit(1 if failed else 0)
+    tables = subprocess.run([sys.executable, "benchmark/aggregate.py", "--grid", args.out, "--out", args.tables])
+    sys.exit(1 if failed or tables.returncode else 0)
