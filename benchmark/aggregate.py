@@ -116,6 +116,13 @@ def table(runs: list[dict], envs: list[str], methods, key: str, digits: int, tes
     return "\n".join(lines)
 
 
+def steps_range(steps: list[int]) -> str:
+    """The env steps of a column's runs: the baselines' PPO rounds them to whole rollouts (num_envs x num_steps)."""
+    if not steps:
+        return "-"
+    return f"{min(steps):,}" if min(steps) == max(steps) else f"{min(steps):,} to {max(steps):,}"
+
+
 def scalars(run_dir: str, tag: str) -> tuple[np.ndarray, np.ndarray]:
     acc = EventAccumulator(run_dir, size_guidance={"scalars": 0})
     acc.Reload()
@@ -196,8 +203,11 @@ if __name__ == "__main__":
             continue
         methods = [m for m in METHODS if any(r["method"] == m for r in rs)]
         transfer = [m for m in TRANSFER if any(r["method"] == m for r in rs)]
-        steps = ", ".join(f"{e} {max(r['total_timesteps'] for r in rs if r['env_id'] == e):,}" for e in envs)
-        doc += [f"## {demos.capitalize()} demonstrations", "", f"Env steps per run: {steps} (BC: none).", ""]
+        steps = ", ".join(
+            steps_range([r["total_timesteps"] for r in rs if r["env_id"] == e and r["method"] != "bc"]) + f" ({e})"
+            for e in envs
+        )
+        doc += [f"## {demos.capitalize()} demonstrations", "", f"Env steps per run: {steps}; BC takes none.", ""]
         doc += ["### True return", "", table(rs, envs, methods, "eval_return_mean", 1, True), ""]
         doc += ["### Normalized score (random 0, expert 1)", "", table(rs, envs, methods, "normalized_score", 3, True), ""]
         doc += ["### Learned reward against the true reward", ""]
@@ -205,6 +215,8 @@ if __name__ == "__main__":
         irl = [m for m in methods if m != "bc"]
         doc += [table(rs, envs, irl, "reward_pearson", 3, False), "", "Spearman:", ""]
         doc += [table(rs, envs, irl, "reward_spearman", 3, False), ""]
+        if any(r["reward_pearson"] is not None and math.isnan(r["reward_pearson"]) for r in rs):
+            doc += ["-: undefined, the true reward is constant (as InvertedPendulum's, 1 per step).", ""]
         if transfer:
             doc += ["### Reward transfer: a fresh learner from scratch on the frozen learned reward", ""]
             doc += [table(rs, envs, transfer, "eval_return_mean", 1, False), ""]
