@@ -628,8 +628,6 @@ class SAC:
 def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
     """TD3 or SAC on the true reward, one update per env step; returns the path of the best expert checkpoint."""
     env = make_env(args.env_id, args.seed)
-    if not isinstance(env.action_space, gym.spaces.Box):
-        sys.exit(f"error: --algo {args.algo} needs a continuous (Box) action space; {args.env_id} has discrete actions")
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
     learner = (TD3 if args.algo == "td3" else SAC)(args, obs_dim, act_dim, env.action_space.low, env.action_space.high, device)
     rb = ReplayBuffer(min(args.buffer_size, args.total_timesteps), obs_dim, act_dim, device)
@@ -896,6 +894,22 @@ def library_versions() -> dict[str, str]:
     }
 
 
+def check_env(args: Args):
+    """Stop with a one-line error, before a run folder is made, if --env-id cannot be trained with --algo."""
+    if is_assistive(args.env_id) and args.algo in ("ppo", "a2c"):
+        sys.exit(
+            f"error: --algo {args.algo} trains gymnasium envs only; {args.env_id} is an Assistive Gym env: use --algo sac"
+        )
+    try:
+        env = make_base_env(args.env_id)
+    except gym.error.Error as e:
+        sys.exit(f"error: cannot make --env-id {args.env_id}: {e}")
+    continuous = isinstance(env.action_space, gym.spaces.Box)
+    env.close()
+    if args.algo in ("td3", "sac") and not continuous:
+        sys.exit(f"error: --algo {args.algo} needs a continuous (Box) action space; {args.env_id} has discrete actions")
+
+
 def refuse_to_overwrite(*paths: str):
     for path in paths:
         if os.path.exists(path):
@@ -914,6 +928,7 @@ if __name__ == "__main__":
     if args.from_checkpoint:
         checkpoint_path = args.from_checkpoint
     else:
+        check_env(args)
         run_name = f"{args.env_id}__{args.exp_name}_{args.algo}__{args.seed}__{int(time.time())}"
         run_dir = args.resume or os.path.join(args.runs_dir, run_name)
         if args.resume and not os.path.exists(os.path.join(run_dir, "resume.pt")):

@@ -317,8 +317,10 @@ def test_collect_experts_without_assistive_gym_says_how_to_install(tmp_path):
     else:
         pytest.skip("assistive_gym is installed: there is no error to show")
     out = str(tmp_path / "feeding.npz")
-    proc = run_script("collect_experts.py", "--env-id", "FeedingSawyer-v1", "--algo", "sac", "--output", out, check=False)
+    runs = tmp_path / "runs"
+    flags = ("--env-id", "FeedingSawyer-v1", "--algo", "sac", "--runs-dir", str(runs), "--output", out)
+    proc = run_script("collect_experts.py", *flags, check=False)
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "FeedingSawyer-v1 is an Assistive Gym env" in proc.stderr
     assert "git+https://github.com/Healthcare-Robotics/assistive-gym.git" in proc.stderr
-    assert not os.path.exists(out)
+    assert not os.path.exists(out) and not runs.exists()

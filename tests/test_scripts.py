@@ -95,6 +95,21 @@ def test_collect_refuses_to_overwrite(tiny_demos):
     assert os.path.getmtime(tiny_demos) == before
 
 
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (("--env-id", "NoSuchEnv-v0"), "cannot make --env-id NoSuchEnv-v0"),
+        (("--env-id", "LunarLander-v3", "--algo", "td3"), "--algo td3 needs a continuous (Box) action space"),
+        (("--env-id", "FeedingSawyer-v1", "--algo", "ppo"), "FeedingSawyer-v1 is an Assistive Gym env: use --algo sac"),
+    ],
+)
+def test_collect_rejects_an_env_it_cannot_train_before_making_a_run_folder(tmp_path, flags, message):
+    runs = tmp_path / "runs"
+    line = error_line("collect_experts.py", *flags, "--runs-dir", str(runs), "--output", str(tmp_path / "x.npz"))
+    assert message in line
+    assert not runs.exists() and not (tmp_path / "x.npz").exists()
+
+
 def test_collect_resumes_from_its_last_checkpoint(tmp_path):
     common = ("--env-id", TINY_ENV, "--learning-starts", "100", "--checkpoint-freq", "200", "--eval-freq", "200")
     common += ("--eval-episodes", "1", "--log-freq", "100", "--hidden-sizes", "16", "--num-episodes", "1")
