@@ -22,9 +22,20 @@ def read(path: str) -> dict[str, np.ndarray]:
         return {k: f[k] for k in f.files}
 
 
-def test_demonstrations_are_shipped():
+PAPER_ENVS = ("Hopper-v4", "Walker2d-v4", "HalfCheetah-v4", "Ant-v4", "LunarLander-v3")
+
+
+def test_every_paper_env_has_optimal_and_noisy_demonstrations():
     names = {os.path.basename(p) for p in SHIPPED}
-    assert {"Hopper-v4.npz", "LunarLander-v3.npz", "LunarLander-v3-noisy.npz", "Reacher-v4.npz"} <= names
+    expected = {f"{env_id}{kind}.npz" for env_id in PAPER_ENVS for kind in ("", "-noisy")}
+    expected.add("Reacher-v4.npz")  # the SAC script's demos on MuJoCo, where Assistive Gym cannot be installed
+    assert expected <= names, f"missing: {sorted(expected - names)}"
+
+
+@pytest.mark.parametrize("env_id", PAPER_ENVS)
+def test_noisy_expert_is_below_the_optimal_one(env_id):
+    optimal, noisy = (read(os.path.join(ROOT, "experts", f"{env_id}{kind}.npz"))["episode_returns"] for kind in ("", "-noisy"))
+    assert noisy.mean() < optimal.mean()
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=os.path.basename)
