@@ -395,10 +395,15 @@ class ReplayBuffer:
         )
 
     def load_state_dict(self, state: dict):
+        """Rows oldest first, the newest `capacity` of them: the capacity may differ from the saved buffer's, as
+        when a run that filled min(buffer_size, total_timesteps) rows is resumed with a larger --total-timesteps."""
         n = state["size"]
+        order = (torch.arange(n) + state["ptr"]) % max(n, 1)  # a full ring's oldest row is at ptr, else ptr == n
+        order = order[max(0, n - self.capacity) :]
         for key in ("obs", "actions", "rewards", "next_obs", "terminations"):
-            getattr(self, key)[:n] = state[key]
-        self.ptr, self.size = state["ptr"], n
+            getattr(self, key)[: len(order)] = state[key][order]
+        self.size = len(order)
+        self.ptr = self.size % self.capacity
 
 
 def expert_checkpoint(

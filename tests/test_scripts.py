@@ -11,6 +11,8 @@ import torch
 from conftest import TINY_ENV, error_line, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+import collect_experts
+
 TINY_IRL = (
     *("--env-id", TINY_ENV, "--total-timesteps", "600", "--learning-starts", "200", "--rollout-steps", "200"),
     *("--gradient-steps", "20", "--irl-updates", "3", "--eval-freq", "200", "--eval-episodes", "2"),
@@ -127,6 +129,29 @@ def test_collect_resumes_from_its_last_checkpoint(tmp_path):
     assert "resumed" in proc.stdout and "at step 200 (best evaluation so far 1000000000.0)" in proc.stdout
     assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 400
     assert torch.load(best_path, weights_only=True)["training_steps"] == 200
+
+
+def filled_buffer(capacity: int, steps: int) -> collect_experts.ReplayBuffer:
+    """A replay buffer after `steps` adds; transition i has reward i, so a row says which transition it holds."""
+    rb = collect_experts.ReplayBuffer(capacity, 1, 1, torch.device("cpu"))
+    for i in range(steps):
+        rb.add(np.array([i]), np.array([i]), float(i), np.array([i + 1]), False)
+    return rb
+
+
+@pytest.mark.parametrize("capacity", [3, 5, 8])
+def test_resumed_buffer_keeps_the_newest_transitions_in_any_capacity(capacity):
+    """A run with --total-timesteps 5 fills a 5-row ring twice over (ptr at the oldest row); resumed with a larger
+    --total-timesteps the buffer is larger, with a smaller one (or --buffer-size) smaller."""
+    saved = filled_buffer(5, 8).state_dict()  # holds transitions 3..7, the ring's oldest (3) at row 3
+    rb = collect_experts.ReplayBuffer(capacity, 1, 1, torch.device("cpu"))
+    rb.load_state_dict(saved)
+    kept = list(range(max(3, 8 - capacity), 8))
+    assert rb.rewards[: rb.size].tolist() == kept and rb.size == len(kept)
+    rb.add(np.array([8]), np.array([8]), 8.0, np.array([9]), False)  # the next add replaces the oldest row, if full
+    expected = kept[1:] + [8] if len(kept) == capacity else kept + [8]
+    assert sorted(rb.rewards[: rb.size].tolist()) == expected
+    np.testing.assert_array_equal(rb.next_obs[: rb.size, 0].numpy(), rb.obs[: rb.size, 0].numpy() + 1)
 
 
 # ----- vlbirl_td3.py -----
