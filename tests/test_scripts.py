@@ -141,8 +141,8 @@ def filled_buffer(capacity: int, steps: int) -> collect_experts.ReplayBuffer:
 
 @pytest.mark.parametrize("capacity", [3, 5, 8])
 def test_resumed_buffer_keeps_the_newest_transitions_in_any_capacity(capacity):
-    """A run with --total-timesteps 5 fills a 5-row ring twice over (ptr at the oldest row); resumed with a larger
-    --total-timesteps the buffer is larger, with a smaller one (or --buffer-size) smaller."""
+    """8 steps into a 5-row buffer wrap its ring (ptr at the oldest row); resumed with a larger --total-timesteps the
+    buffer is larger, with a smaller one (or --buffer-size) smaller, and either way holds the newest transitions."""
     saved = filled_buffer(5, 8).state_dict()  # holds transitions 3..7, the ring's oldest (3) at row 3
     rb = collect_experts.ReplayBuffer(capacity, 1, 1, torch.device("cpu"))
     rb.load_state_dict(saved)
