@@ -76,6 +76,9 @@ class Args:
     """evaluate the deterministic policy every this many steps; the best one is kept"""
     eval_episodes: int = 10
     """episodes per evaluation"""
+    keep_evaluated: bool = False
+    """also keep the policy of every evaluation, as evaluated/{step}.pt in the run folder, to choose among them
+    later on more episodes than one evaluation has (the best of many short evaluations is often a lucky one)"""
     checkpoint_freq: int = 50_000
     """write a resumable training checkpoint every this many steps"""
     log_freq: int = 5_000
@@ -420,7 +423,7 @@ def expert_checkpoint(
         "actor": {k: v.cpu() for k, v in policy.state_dict().items()},
         "training_steps": global_step,
         "wall_time_s": wall_time_s,  # of training up to this checkpoint, resumed runs' earlier parts included
-        "eval_return": eval_return,  # the mean return of the evaluation that made it the best
+        "eval_return": eval_return,  # the mean return of its evaluation (for the best expert: the one that made it so)
     }
     if not discrete:
         ckpt.update(action_low=env.action_space.low.tolist(), action_high=env.action_space.high.tolist())
@@ -506,9 +509,14 @@ def evaluate_and_keep_best(
     returns = evaluate(policy, args.env_id, seeds, device)
     writer.add_scalar("eval/return_mean", returns.mean(), step)
     writer.add_scalar("eval/return_std", returns.std(), step)
+    ckpt = expert_checkpoint(policy, args, env, step, wall_time_s, float(returns.mean()))
+    if args.keep_evaluated:
+        evaluated_dir = os.path.join(os.path.dirname(best_path), "evaluated")
+        os.makedirs(evaluated_dir, exist_ok=True)
+        torch.save(ckpt, os.path.join(evaluated_dir, f"{step}.pt"))
     if returns.mean() > best_return:
         best_return = float(returns.mean())
-        torch.save(expert_checkpoint(policy, args, env, step, wall_time_s, best_return), best_path)
+        torch.save(ckpt, best_path)
     return best_return
 
 

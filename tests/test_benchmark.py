@@ -1,4 +1,4 @@
-"""benchmark/: the GAIL, AIRL and BC baselines, the grid runner and the aggregator, on budgets of seconds."""
+"""benchmark/: the baselines, the grid runner, the aggregator and the expert ranking, on budgets of seconds."""
 
 import glob
 import importlib.util
@@ -9,8 +9,11 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from conftest import ROOT, TINY_ENV, error_line, run_script
 from torch.utils.tensorboard import SummaryWriter
+
+import collect_experts
 
 
 def load(name: str):
@@ -196,3 +199,32 @@ def test_aggregate_without_runs(tmp_path):
 
 def test_python_is_the_same_for_the_grid_runs():
     assert grid.command(grid.Args(out="/nonexistent"), TINY_ENV, "optimal", "gail", 1, 100)[0] == sys.executable
+
+
+# ----- benchmark/rank_experts.py -----
+
+
+def test_rank_experts_orders_checkpoints_by_their_return_on_fresh_starts(tiny_demos, tmp_path):
+    trained = tiny_demos.replace(".npz", ".pt")
+    ckpt = torch.load(trained, weights_only=True)
+    ckpt["actor"] = {k: torch.zeros_like(v) for k, v in ckpt["actor"].items()}  # always pushes 0: the pole falls at once
+    still = str(tmp_path / "still.pt")
+    torch.save(ckpt, still)
+    proc = run_script("benchmark/rank_experts.py", still, trained, "--episodes", "3", "--seed", "20000")
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| `")]
+    means = [float(row.split("|")[4].split("+-")[0]) for row in rows]
+    assert means == sorted(means, reverse=True) and len(rows) == 2
+    for row in rows:
+        path = row.split("`")[1]
+        returns = collect_experts.evaluate(collect_experts.load_expert(path)[0], TINY_ENV, [20000, 20001, 20002], "cpu")
+        assert float(row.split("|")[4].split("+-")[0]) == pytest.approx(returns.mean(), abs=0.01)
+        assert int(row.split("|")[6]) == int((returns < 1000).sum())  # InvertedPendulum: return = steps until it falls
+
+
+def test_rank_experts_says_when_every_checkpoint_is_skipped(tiny_demos):
+    line = error_line("benchmark/rank_experts.py", tiny_demos.replace(".npz", ".pt"), "--min-eval-return", "1e9")
+    assert "no checkpoint has a training evaluation of at least 1000000000.0" in line
+
+
+def test_rank_experts_without_checkpoints_says_what_to_pass():
+    assert "no checkpoints given" in error_line("benchmark/rank_experts.py")

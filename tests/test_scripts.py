@@ -129,6 +129,30 @@ def test_collect_resumes_from_its_last_checkpoint(tmp_path):
     assert "resumed" in proc.stdout and "at step 200 (best evaluation so far 1000000000.0)" in proc.stdout
     assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 400
     assert torch.load(best_path, weights_only=True)["training_steps"] == 200
+    assert not os.path.exists(os.path.join(run_dir, "evaluated"))  # only --keep-evaluated keeps every evaluation
+
+
+def test_keep_evaluated_keeps_the_policy_of_every_evaluation(tmp_path):
+    run_script(
+        "collect_experts.py",
+        *("--env-id", TINY_ENV, "--total-timesteps", "300", "--learning-starts", "100", "--eval-freq", "100"),
+        *("--eval-episodes", "2", "--hidden-sizes", "16", "--num-episodes", "1", "--keep-evaluated"),
+        *("--output", str(tmp_path / "a.npz")),
+        cwd=str(tmp_path),
+    )
+    (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
+    paths = sorted(glob.glob(os.path.join(run_dir, "evaluated", "*.pt")))
+    assert [os.path.basename(p) for p in paths] == ["100.pt", "200.pt", "300.pt"]
+    kept = [torch.load(p, weights_only=True) for p in paths]
+    assert [c["training_steps"] for c in kept] == [100, 200, 300]
+    assert [c["eval_return"] for c in kept] == pytest.approx(scalars(run_dir)["eval/return_mean"])
+    for path in paths:
+        collect_experts.load_expert(path)  # each is an expert checkpoint that --from-checkpoint records from
+    best = torch.load(os.path.join(run_dir, "expert.pt"), weights_only=True)
+    first_best = max(kept, key=lambda c: c["eval_return"])  # max() keeps the earliest of equal returns, as training does
+    assert best["training_steps"] == first_best["training_steps"]
+    for key, value in best["actor"].items():
+        torch.testing.assert_close(value, first_best["actor"][key])
 
 
 def filled_buffer(capacity: int, steps: int) -> collect_experts.ReplayBuffer:
