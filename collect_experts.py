@@ -504,19 +504,20 @@ def evaluate_and_keep_best(
     device: torch.device,
 ) -> float:
     """Evaluate the deterministic policy on fresh starts; save it as the best expert if it beats best_return, which
-    is returned updated."""
+    is returned updated (and, with --keep-evaluated, as evaluated/{step}.pt either way)."""
     seeds = list(range(args.seed * 100_000 + step, args.seed * 100_000 + step + args.eval_episodes))
     returns = evaluate(policy, args.env_id, seeds, device)
-    writer.add_scalar("eval/return_mean", returns.mean(), step)
+    mean_return = float(returns.mean())
+    writer.add_scalar("eval/return_mean", mean_return, step)
     writer.add_scalar("eval/return_std", returns.std(), step)
-    ckpt = expert_checkpoint(policy, args, env, step, wall_time_s, float(returns.mean()))
+    ckpt = expert_checkpoint(policy, args, env, step, wall_time_s, mean_return)
     if args.keep_evaluated:
         evaluated_dir = os.path.join(os.path.dirname(best_path), "evaluated")
         os.makedirs(evaluated_dir, exist_ok=True)
         torch.save(ckpt, os.path.join(evaluated_dir, f"{step}.pt"))
-    if returns.mean() > best_return:
-        best_return = float(returns.mean())
+    if mean_return > best_return:
         torch.save(ckpt, best_path)
+        best_return = mean_return
     return best_return
 
 
