@@ -20,10 +20,12 @@ import copy
 import json
 import math
 import os
+import platform
 import random
+import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Literal
 
 import gymnasium as gym
@@ -63,6 +65,10 @@ class Args:
     """record the first episode of the final evaluation (needs `pip install moviepy`)"""
     save_model: bool = False
     """also save the last networks and optimizers (runs/.../final.pt); the best checkpoint is always saved"""
+    resume: str | None = None
+    """continue a stopped run from its folder's resume.pt, to the same or a larger --total-timesteps"""
+    checkpoint_freq: int = 20_000
+    """write resume.pt (everything --resume needs) every this many env steps, and at the end"""
 
     # VLB-IRL (ALGORITHM.md; Appendix tables for the reward and classifier networks)
     optimality: Literal["advantage", "reward"] = "advantage"
@@ -228,6 +234,20 @@ class RolloutFIFO:
     def sample(self, batch_size: int):
         idx = torch.randint(0, self.size, (batch_size,), device=self.obs.device)
         return self.obs[idx], self.actions[idx], self.next_obs[idx], self.terminations[idx], self.true_rewards[idx]
+
+    KEYS = ("obs", "actions", "true_rewards", "next_obs", "terminations")
+
+    def state_dict(self) -> dict:
+        """The stored rows, oldest first (on the CPU, for resume.pt)."""
+        order = (torch.arange(self.size) + (self.ptr if self.size == self.capacity else 0)) % self.capacity
+        return {k: getattr(self, k)[order.to(self.obs.device)].cpu() for k in self.KEYS}
+
+    def load_state_dict(self, state: dict):
+        """Rows oldest first, the newest `capacity` of them (a resumed run's capacity may be larger)."""
+        n = min(len(state["obs"]), self.capacity)
+        for k in self.KEYS:
+            getattr(self, k)[:n] = state[k][len(state[k]) - n :].to(self.obs.device)
+        self.size, self.ptr = n, n % self.capacity
 
 
 def one_hot(actions: torch.Tensor, n_actions: int) -> torch.Tensor:
@@ -569,8 +589,84 @@ def fail(message: str):
     sys.exit(2)
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# Provenance and --resume
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def provenance() -> dict:
+    """The code and libraries that made a result: the git commit of this script (and whether the checkout had
+    uncommitted changes) and the versions of Python and the libraries."""
+    import mujoco  # only its version is needed here
+
+    def git(*cmd: str) -> str | None:
+        try:
+            proc = subprocess.run(
+                ["git", *cmd], cwd=os.path.dirname(os.path.abspath(__file__)), capture_output=True, text=True
+            )
+        except OSError:
+            return None
+        return proc.stdout.strip() if proc.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    versions = dict(python=platform.python_version(), numpy=np.__version__, torch=str(torch.__version__))
+    versions.update(gymnasium=gym.__version__, mujoco=mujoco.__version__)
+    return {"git_commit": commit, "git_dirty": bool(git("status", "--porcelain", "-uno")) if commit else None, **versions}
+
+
+def save_atomic(state: dict, path: str):
+    """Write through a temporary file, then rename: a kill mid-write leaves the previous file whole."""
+    torch.save(state, path + ".tmp")
+    os.replace(path + ".tmp", path)
+
+
+def rng_state(action_space: gym.Space) -> dict:
+    """Every random stream of the run: torch's (actions, minibatches), numpy's, Python's and the action space's."""
+    np_state = np.random.get_state()
+    return {
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+        "numpy": torch.from_numpy(np_state[1].astype(np.int64)),
+        "numpy_pos": int(np_state[2]),
+        "python": list(random.getstate()[1]),
+        "action_space": json.dumps(action_space.np_random.bit_generator.state),
+    }
+
+
+def set_rng_state(state: dict, action_space: gym.Space):
+    torch.set_rng_state(state["torch"])
+    if state["cuda"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    np.random.set_state(("MT19937", state["numpy"].numpy().astype(np.uint32), state["numpy_pos"]))
+    random.setstate((3, tuple(state["python"]), None))
+    action_space.np_random.bit_generator.state = json.loads(state["action_space"])
+
+
+# flags that --resume may change; every other flag is the run's own
+RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "torch_threads", "cuda")
+
+
+def resumed_args(cli: Args) -> tuple[Args, dict]:
+    """The stopped run's Args and resume.pt, with the command line's flags on top of them (only RESUMABLE ones may
+    differ from the run's)."""
+    path = os.path.join(cli.resume, "resume.pt")
+    if not os.path.exists(path):
+        fail(f"--resume {cli.resume} holds no resume.pt; give the folder of a run of this script (runs/...)")
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    saved = replace(Args(**state["args"]), resume=cli.resume)
+    args = tyro.cli(Args, default=saved)  # the command line again, now over the run's own settings
+    changed = [f.name for f in fields(Args) if f.name not in RESUMABLE and getattr(args, f.name) != getattr(saved, f.name)]
+    if changed:
+        flags, allowed = (", ".join("--" + name.replace("_", "-") for name in names) for names in (changed, RESUMABLE[1:]))
+        fail(f"--resume continues a run with its own settings; {flags} cannot change (only {allowed} can)")
+    if args.total_timesteps < state["global_step"]:
+        fail(f"--total-timesteps {args.total_timesteps} is below the {state['global_step']} steps that {cli.resume} has done")
+    return args, state
+
+
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    args, resume = resumed_args(args) if args.resume else (args, None)
     args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
     batch_size = args.num_envs * args.num_steps
     if min(args.irl_updates, args.num_envs, args.num_steps, args.eval_episodes, args.final_eval_episodes) < 1:
@@ -581,6 +677,7 @@ if __name__ == "__main__":
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.torch_threads)
+    torch.set_flush_denormal(True)  # denormal floats in Adam's moments made each update about 2x slower on CPUs
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     try:
@@ -606,15 +703,17 @@ if __name__ == "__main__":
         except ImportError:
             fail("--capture-video needs moviepy: `pip install moviepy`")
 
-    run_name, run_dir = new_run_dir(args)
+    run_name, run_dir = (os.path.basename(os.path.normpath(args.resume)), args.resume) if resume else new_run_dir(args)
     if args.track:
         try:
             import wandb
         except ImportError:
             fail("--track needs wandb: `pip install wandb`")
         wandb.init(project=args.wandb_project_name, sync_tensorboard=True, config=vars(args), name=run_name, save_code=True)
-    writer = SummaryWriter(run_dir)
+    # on resume, TensorBoard drops what the stopped run logged after its resume.pt, and goes on from there
+    writer = SummaryWriter(run_dir, purge_step=resume["global_step"] if resume else None)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
+    run_provenance = provenance()
 
     envs = make_env(args.env_id, args.num_envs, args.seed)
 
@@ -626,6 +725,8 @@ if __name__ == "__main__":
     reward_net = frozen_reward if args.reward_checkpoint else RewardNet(obs_dim, n_actions, args.irl_hidden_sizes).to(device)
     classifier_optimizer = torch.optim.Adam(classifier.parameters(), lr=args.classifier_lr)
     reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
+    nets = dict(agent=agent, classifier=classifier, reward_net=reward_net)
+    optimizers = dict(optimizer=optimizer, classifier_optimizer=classifier_optimizer, reward_optimizer=reward_optimizer)
 
     expert = {k: torch.as_tensor(demos[k], dtype=torch.float32, device=device) for k in ("obs", "next_obs", "terminations")}
     expert["actions"] = one_hot(torch.as_tensor(demos["actions"], device=device), n_actions)
@@ -635,8 +736,8 @@ if __name__ == "__main__":
 
     def checkpoint(step: int) -> dict:
         """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
-        nets = dict(agent=agent, classifier=classifier, reward_net=reward_net)
-        return {**{k: copy.deepcopy(m.state_dict()) for k, m in nets.items()}, "global_step": step, "args": asdict(args)}
+        state = {k: copy.deepcopy(m.state_dict()) for k, m in nets.items()}
+        return {**state, "global_step": step, "args": asdict(args), "provenance": run_provenance}
 
     # Evaluation starts: the demonstrations' reset seeds (so that ILE compares the same starts), then fresh ones.
     demo_seeds = [int(s) for s in demos["episode_seeds"]]
@@ -658,11 +759,31 @@ if __name__ == "__main__":
     rollout["obs"] = torch.zeros(*shape, obs_dim, device=device)
     rollout["next_obs"] = torch.zeros(*shape, obs_dim, device=device)
 
+    best_path, resume_path = os.path.join(run_dir, "best.pt"), os.path.join(run_dir, "resume.pt")
     best_return, best = -math.inf, checkpoint(0)
-    next_eval = args.eval_freq
-    obs = torch.as_tensor(envs.reset(seed=args.seed)[0], dtype=torch.float32, device=device)
-    start_time = time.time()
-    global_step = 0
+    global_step, next_eval, wall_time_before, resumed_at = 0, args.eval_freq, 0.0, []
+    if resume:  # --resume: everything resume.pt holds (see `resume_state` below) back in place
+        for name, obj in {**nets, **optimizers}.items():
+            obj.load_state_dict(resume[name])
+        rb.load_state_dict(resume["buffer"])
+        set_rng_state(resume["rng"], envs.action_space)
+        global_step, next_eval, wall_time_before = resume["global_step"], resume["next_eval"], resume["wall_time_s"]
+        resumed_at = [*resume["resumed_at"], global_step]
+        if os.path.exists(best_path):  # the best so far, which may have been evaluated after resume.pt was written
+            best = torch.load(best_path, map_location=device, weights_only=True)
+            best_return = best["eval_return"]
+        print(f"resumed {run_dir} at step {global_step} of {args.total_timesteps}", flush=True)
+    next_checkpoint = global_step + args.checkpoint_freq
+
+    def resume_state() -> dict:
+        """All that --resume needs, except the envs' mid-episode states: a resumed run starts new episodes."""
+        state = {name: obj.state_dict() for name, obj in {**nets, **optimizers}.items()}
+        state.update(buffer=rb.state_dict(), rng=rng_state(envs.action_space), global_step=global_step, next_eval=next_eval)
+        state.update(wall_time_s=time.time() - start_time, resumed_at=resumed_at, args=asdict(args))
+        return {**state, "provenance": run_provenance}
+
+    obs = torch.as_tensor(envs.reset(seed=args.seed + global_step)[0], dtype=torch.float32, device=device)
+    start_time = time.time() - wall_time_before
     while global_step + batch_size <= args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi ...
         for t in range(args.num_steps):
@@ -758,17 +879,16 @@ if __name__ == "__main__":
                 flush=True,
             )
             if eval_returns.mean() > best_return:  # the paper keeps each seed's best-return model
-                best_return, best = float(eval_returns.mean()), checkpoint(global_step)
-                torch.save(best, os.path.join(run_dir, "best.pt"))
+                best_return = float(eval_returns.mean())
+                best = {**checkpoint(global_step), "eval_return": best_return}
+                save_atomic(best, best_path)
+        if global_step >= next_checkpoint or global_step + batch_size > args.total_timesteps:
+            next_checkpoint = global_step + args.checkpoint_freq
+            save_atomic(resume_state(), resume_path)
     sps = global_step / (time.time() - start_time)
     if args.save_model:
-        final = checkpoint(global_step)
-        final.update(
-            optimizer=optimizer.state_dict(),
-            classifier_optimizer=classifier_optimizer.state_dict(),
-            reward_optimizer=reward_optimizer.state_dict(),
-        )
-        torch.save(final, os.path.join(run_dir, "final.pt"))
+        final = {**checkpoint(global_step), **{name: opt.state_dict() for name, opt in optimizers.items()}}
+        save_atomic(final, os.path.join(run_dir, "final.pt"))
 
     # Final evaluation of the best checkpoint (paper, Sec. 5): 50 episodes from the demonstrations' starts
     agent.load_state_dict(best["agent"])
@@ -798,6 +918,8 @@ if __name__ == "__main__":
         **agreement,
         "sps": sps,
         "wall_time_s": time.time() - start_time,
+        "resumed_at": resumed_at,
+        "provenance": run_provenance,
         "args": asdict(args),
     }
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
