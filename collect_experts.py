@@ -22,6 +22,7 @@ import os
 import platform
 import random
 import shutil
+import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -316,6 +317,14 @@ class TwinQ(nn.Module):
             x = F.relu(layer(x))
         return self.layers[-1](x).squeeze(-1)
 
+    def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Q1 alone, its weights held fixed: the actor's loss needs nothing else (half the FLOPs of both critics)."""
+        x = torch.cat([obs, act], -1)
+        for i, layer in enumerate(self.layers):
+            x = torch.addmm(layer.bias[0].detach(), x, layer.weight[0].detach())
+            x = F.relu(x) if i < len(self.layers) - 1 else x
+        return x.squeeze(-1)
+
 
 class ActorCritic(nn.Module):
     """PPO's and A2C's policy and value networks (Tanh MLPs), for Discrete or Box actions, with the running
@@ -424,6 +433,7 @@ def expert_checkpoint(
         "training_steps": global_step,
         "wall_time_s": wall_time_s,  # of training up to this checkpoint, resumed runs' earlier parts included
         "eval_return": eval_return,  # the mean return of its evaluation (for the best expert: the one that made it so)
+        "versions": library_versions(),  # the commit and libraries that trained it
     }
     if not discrete:
         ckpt.update(action_low=env.action_space.low.tolist(), action_high=env.action_space.high.tolist())
@@ -547,8 +557,8 @@ class TD3:
         self.actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
         self.qf = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
         self.actor_target, self.qf_target = copy.deepcopy(self.actor), copy.deepcopy(self.qf)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=args.learning_rate)
-        self.qf_optimizer = torch.optim.Adam(self.qf.parameters(), lr=args.learning_rate)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=args.learning_rate, fused=True)  # +6%
+        self.qf_optimizer = torch.optim.Adam(self.qf.parameters(), lr=args.learning_rate, fused=True)
         self.online = [*self.actor.parameters(), *self.qf.parameters()]
         self.targets = [*self.actor_target.parameters(), *self.qf_target.parameters()]
         self.low, self.high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
@@ -570,7 +580,7 @@ class TD3:
         self.qf_optimizer.step()
         losses = {"losses/qf_loss": qf_loss}
         if step % args.policy_frequency == 0:
-            actor_loss = -self.qf(obs, self.actor(obs))[0].mean()
+            actor_loss = -self.qf.q1(obs, self.actor(obs)).mean()  # TD3's actor follows Q1 only
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_optimizer.step()
@@ -600,8 +610,8 @@ class SAC:
         self.qf = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
         self.qf_target = copy.deepcopy(self.qf)
         self.temperature = Temperature(args.alpha).to(device)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=args.learning_rate)
-        self.qf_optimizer = torch.optim.Adam(self.qf.parameters(), lr=args.learning_rate)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=args.learning_rate, fused=True)  # +6%
+        self.qf_optimizer = torch.optim.Adam(self.qf.parameters(), lr=args.learning_rate, fused=True)
         self.alpha_optimizer = torch.optim.Adam(self.temperature.parameters(), lr=args.learning_rate)
         self.target_entropy = -float(act_dim)
         self.online, self.targets = list(self.qf.parameters()), list(self.qf_target.parameters())
@@ -623,7 +633,9 @@ class SAC:
         qf_loss.backward()
         self.qf_optimizer.step()
         new_actions, log_prob = self.actor.sample(obs)
+        self.qf.requires_grad_(False)  # gradients reach the actor through a, not the critics' weights (a third fewer FLOPs)
         actor_loss = (alpha * log_prob - self.qf(obs, new_actions).min(0).values).mean()
+        self.qf.requires_grad_(True)
         self.actor_optimizer.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_optimizer.step()
@@ -701,6 +713,7 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
                 global_step=step,
                 best_return=best_return,
                 wall_time_s=time_before + time.time() - start_time,
+                versions=library_versions(),
             )
             save_atomic(state, resume_path)
     sps = (args.total_timesteps - start_step) / (time.time() - start_time)
@@ -849,6 +862,7 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
                 "global_step": global_step,
                 "best_return": best_return,
                 "wall_time_s": time_before + time.time() - start_time,
+                "versions": library_versions(),
             }
             if args.normalize_reward:
                 rms = envs.return_rms
@@ -897,15 +911,36 @@ def record_demonstrations(policy: nn.Module, env_id: str, seeds: list[int]) -> d
 
 
 def library_versions() -> dict[str, str]:
+    """The code and libraries that made a result: the git commit of this script (and whether the checkout had
+    uncommitted changes) and the versions of Python and the libraries (Assistive Gym's where installed)."""
+    import importlib.metadata
+
     import mujoco  # imported here: only its version is needed, and only for the record
 
-    return {
+    def git(*cmd: str) -> str | None:
+        here = os.path.dirname(os.path.abspath(__file__))
+        try:
+            proc = subprocess.run(["git", *cmd], cwd=here, capture_output=True, text=True)
+        except OSError:
+            return None
+        return proc.stdout.strip() if proc.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    versions = {
+        "git_commit": commit,
+        "git_dirty": bool(git("status", "--porcelain", "-uno")) if commit else None,
         "python": platform.python_version(),
         "numpy": np.__version__,
-        "torch": torch.__version__,
+        "torch": str(torch.__version__),
         "gymnasium": gym.__version__,
         "mujoco": mujoco.__version__,
     }
+    for package in ("gym", "pybullet", "assistive_gym"):
+        try:
+            versions[package] = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return versions
 
 
 def check_env(args: Args):
@@ -937,6 +972,7 @@ if __name__ == "__main__":
     if not args.overwrite:  # re-recording from a checkpoint leaves that checkpoint as it is
         refuse_to_overwrite(output, *([] if args.from_checkpoint else [ckpt_out]))
     torch.set_num_threads(args.torch_threads)
+    torch.set_flush_denormal(True)  # denormal floats in Adam's moments made each update about 2x slower on CPUs
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     if args.from_checkpoint:

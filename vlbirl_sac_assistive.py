@@ -745,7 +745,7 @@ def set_rng_state(state: dict, action_space: gym.Space):
 
 
 # flags that --resume may change; every other flag is the run's own
-RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "torch_threads", "cuda")
+RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "save_model", "torch_threads", "cuda")
 
 
 def resumed_args(cli: Args) -> tuple[Args, dict]:
@@ -815,7 +815,7 @@ if __name__ == "__main__":
             fail("--track needs wandb: `pip install wandb`")
         wandb.init(project=args.wandb_project_name, sync_tensorboard=True, config=vars(args), name=run_name, save_code=True)
     # on resume, TensorBoard drops what the stopped run logged after its resume.pt, and goes on from there
-    writer = SummaryWriter(run_dir, purge_step=resume["global_step"] if resume else None)
+    writer = SummaryWriter(run_dir, purge_step=resume["global_step"] + 1 if resume else None)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     run_provenance = provenance()
 

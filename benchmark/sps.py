@@ -1,130 +1,217 @@
-"""Benchmark (not a test): the cost of the IRL part of each VLB-IRL script, as the ratio of its SPS to the SPS of the
-same learner without IRL (collect_experts.py) on the same env, network sizes and budget, in the same run.
+"""Benchmark (not a test): how fast the off-policy learners run against what this CPU allows, and every speed claim as a
+ratio measured side by side in one run.
 
-    python benchmark/sps.py                 # TD3 on Hopper-v4, SAC on Reacher-v4, PPO on LunarLander-v3
+    python benchmark/sps.py                      # TD3 (Hopper-v4) and SAC (Reacher-v4), 3 interleaved rounds
+    python benchmark/sps.py --ref 655e145        # the same scripts at another commit beside them
 
-Each VLB-IRL run learns from the one-episode demonstrations that the plain run before it just recorded: only the
-speed is measured here, not what is learned.
+For each learner it runs, round after round in the same order, three variants on the same env, network sizes and
+budget: the VLB-IRL script of this checkout, the same script at `--ref` (a `git worktree` of that commit) and the
+plain learner without IRL (`collect_experts.py`). Each variant's SPS is that of its learning phase only: env steps
+over wall time between its first and last logged update (TensorBoard's event times), so the random-action phase and
+the final evaluation are left out. Medians over the rounds are printed.
+
+The floor is the time a learning step cannot go below on this core: the FLOPs of one update of the current code
+(counted with torch's FlopCounterMode, backward included) over the fp32 matmul peak measured in the same run, plus
+the measured time of one env step and one action. "of floor" is floor time / measured time (1.0 = at the floor).
 """
 
-import json
+import copy
 import os
-import re
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
+import warnings
 from dataclasses import dataclass
 
+import gymnasium as gym
+import numpy as np
+import torch
 import tyro
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from torch.utils.flop_counter import FlopCounterMode
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import vlbirl_sac_assistive as sac_script  # noqa: E402
+import vlbirl_td3 as td3_script  # noqa: E402
 
 
 @dataclass
 class Args:
+    ref: str = "655e145"
+    """the git commit or branch whose VLB-IRL scripts run beside this checkout's (default: the one before --resume)"""
+    rounds: int = 3
+    """interleaved rounds; medians are printed"""
     td3_env: str = "Hopper-v4"
-    """environment of the TD3 comparison"""
-    td3_steps: int = 15_000
+    """env of the TD3 rows (its demonstrations: experts/{env}.npz)"""
+    td3_steps: int = 5_000
     """env steps of each TD3 run"""
-    td3_learning_starts: int = 5_000
-    """random steps of each TD3 run before the first update"""
     sac_env: str = "Reacher-v4"
-    """environment of the SAC comparison"""
-    sac_steps: int = 10_000
+    """env of the SAC rows"""
+    sac_steps: int = 3_000
     """env steps of each SAC run"""
-    sac_learning_starts: int = 5_000
-    """random steps of each SAC run before the first update"""
-    ppo_env: str = "LunarLander-v3"
-    """environment of the PPO comparison"""
-    ppo_steps: int = 102_400
-    """env steps of each PPO run"""
+    learning_starts: int = 1_000
+    """random steps before the first update, in every run"""
 
 
-def run(cmd: list[str], cwd: str) -> str:
-    print("$", " ".join(cmd), flush=True)
+def run(cmd: list[str], cwd: str) -> None:
     env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
     proc = subprocess.run([sys.executable, *cmd], cwd=cwd, env=env, capture_output=True, text=True)
     if proc.returncode != 0:
-        sys.exit(f"failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
-    return proc.stdout
+        sys.exit(f"error: {' '.join(cmd[:3])} failed in {cwd}:\n{proc.stdout[-1500:]}\n{proc.stderr[-1500:]}")
 
 
-def irl_sps(stdout: str) -> float:
-    run_dir = re.search(r"^run folder: (.+)$", stdout, re.M).group(1)
-    with open(os.path.join(ROOT, run_dir, "summary.json")) as f:
-        return json.load(f)["sps"]
+def learning_sps(runs_dir: str) -> float:
+    """Env steps per second between the first and the last logged critic loss of the one run in runs_dir."""
+    (run_dir,) = [os.path.join(runs_dir, d) for d in os.listdir(runs_dir)]
+    events = EventAccumulator(run_dir, size_guidance={"scalars": 0})
+    events.Reload()
+    qf = events.Scalars("losses/qf_loss")
+    if len(qf) < 2:
+        sys.exit(f"error: {run_dir} logged fewer than two critic losses; give the runs more steps")
+    return (qf[-1].step - qf[0].step) / (qf[-1].wall_time - qf[0].wall_time)
 
 
-def off_policy_row(learner: str, script: str, env_id: str, steps: int, starts: int, plain_flags: list[str], tmp: str):
-    """One plain and one VLB-IRL run of an off-policy learner, with the same settings: a table row."""
-    runs, demos = os.path.join(tmp, "runs"), os.path.join(tmp, f"{learner}.npz")
+def variants(learner: str, env_id: str, steps: int, starts: int, ref_dir: str) -> dict[str, tuple[list[str], str]]:
+    """The three runs of one learner: (command, working folder) for this checkout, for --ref and for the plain learner."""
+    script = {"TD3": "vlbirl_td3.py", "SAC": "vlbirl_sac_assistive.py"}[learner]
+    sizes = {"TD3": ["400", "300"], "SAC": ["512", "512"]}[learner]
     common = ["--env-id", env_id, "--total-timesteps", str(steps), "--learning-starts", str(starts)]
-    common += ["--eval-freq", str(steps), "--eval-episodes", "1"]
-    plain = run(
-        ["collect_experts.py", *common, *plain_flags, "--num-episodes", "1", "--output", demos, "--runs-dir", runs], ROOT
-    )
-    # the VLB-IRL run learns from the plain run's own expert, one episode
-    irl = run([script, *common, "--expert-data", demos, "--final-eval-episodes", "1", "--runs-dir", runs], ROOT)
-    return learner, env_id, steps, float(re.search(r"at SPS (\d+)", plain).group(1)), irl_sps(irl)
+    common += ["--hidden-sizes", *sizes, "--eval-freq", str(steps), "--eval-episodes", "1"]
+    irl = [script, *common, "--expert-data", os.path.join(ROOT, "experts", f"{env_id}.npz"), "--final-eval-episodes", "1"]
+    if learner == "SAC":  # the paper's Assistive Gym learner in both
+        common += ["--learning-rate", "3e-4", "--gamma", "0.97"]
+    plain = ["collect_experts.py", *common, "--algo", learner.lower(), "--exploration-noise", "0.2"]
+    plain += ["--learning-rate", "1e-3"] if learner == "TD3" else []
+    plain += ["--num-episodes", "1", "--log-freq", "1000", "--checkpoint-freq", str(steps)]
+    return {
+        "VLB-IRL": ([*irl, "--checkpoint-freq", str(steps)], ROOT),
+        f"VLB-IRL at {ref_dir and os.path.basename(ref_dir)}": (irl, ref_dir),
+        "plain": (plain, ROOT),
+    }
+
+
+def matmul_peak() -> float:
+    """Best fp32 GFLOP/s of one thread over the matmul shapes of these networks, and a large square one."""
+    best = 0.0
+    for m, k, n in [(256, 400, 300), (256, 512, 512), (512, 512, 512), (1024, 1024, 1024)]:
+        a, b = torch.randn(m, k), torch.randn(k, n)
+        for _ in range(5):
+            a @ b
+        reps = max(5, int(2e9 / (2 * m * k * n)))
+        start = time.perf_counter()
+        for _ in range(reps):
+            a @ b
+        best = max(best, 2 * m * k * n * reps / (time.perf_counter() - start) / 1e9)
+    return best
+
+
+def td3_update_flops(obs_dim: int, act_dim: int, hidden: tuple[int, ...], batch: int = 256) -> float:
+    """FLOPs of one TD3 step of vlbirl_td3.py's loop, per env step: one critic update and half an actor update."""
+    low, high = -np.ones(act_dim), np.ones(act_dim)
+    actor, qf = td3_script.Actor(obs_dim, act_dim, hidden, low, high), td3_script.TwinQ(obs_dim, act_dim, hidden)
+    reward_net = td3_script.RewardNet(obs_dim, act_dim, (32, 32))
+    args = td3_script.Args(gamma=0.99)
+    obs, next_obs, actions = torch.randn(batch, obs_dim), torch.randn(batch, obs_dim), torch.rand(batch, act_dim)
+    dones = torch.zeros(batch)
+    with FlopCounterMode(display=False) as critic:
+        targets = copy.deepcopy(actor), copy.deepcopy(qf)
+        target = td3_script.td3_target(reward_net, *targets, obs, actions, next_obs, dones, args)
+        td3_script.td3_critic_loss(qf, obs, actions, target).backward()
+    with FlopCounterMode(display=False) as actor_step:
+        (-qf.q1(obs, actor(obs)).mean()).backward()
+    return critic.get_total_flops() + actor_step.get_total_flops() / args.policy_frequency
+
+
+def sac_update_flops(obs_dim: int, act_dim: int, hidden: tuple[int, ...], batch: int = 256) -> float:
+    """FLOPs of one SAC step of vlbirl_sac_assistive.py's loop: critic, actor and temperature updates."""
+    low, high = -np.ones(act_dim), np.ones(act_dim)
+    actor, qf = sac_script.Actor(obs_dim, act_dim, hidden, low, high), sac_script.TwinQ(obs_dim, act_dim, hidden)
+    reward_net = sac_script.RewardNet(obs_dim, act_dim, (64, 64))
+    args = sac_script.Args(gamma=0.97)
+    obs, next_obs, actions = torch.randn(batch, obs_dim), torch.randn(batch, obs_dim), torch.rand(batch, act_dim)
+    dones, alpha = torch.zeros(batch), torch.tensor(0.2)
+    log_alpha = torch.tensor(0.0, requires_grad=True)
+    with FlopCounterMode(display=False) as counter:
+        target = sac_script.sac_target(reward_net, actor, copy.deepcopy(qf), alpha, obs, actions, next_obs, dones, args)
+        sac_script.sac_critic_loss(qf, obs, actions, target).backward()
+        actor_loss, log_prob = sac_script.sac_actor_loss(actor, qf, obs, alpha)
+        actor_loss.backward()
+        sac_script.alpha_loss(log_alpha, log_prob, -float(act_dim)).backward()
+    return counter.get_total_flops()
+
+
+@torch.no_grad()
+def env_and_act_time(learner: str, env_id: str, hidden: tuple[int, ...], steps: int = 2000) -> float:
+    """Seconds per env step of stepping the env with the learner's exploring action (its actor's forward pass)."""
+    env = gym.make(env_id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    low, high = env.action_space.low, env.action_space.high
+    actor = (td3_script if learner == "TD3" else sac_script).Actor(obs_dim, act_dim, hidden, low, high)
+    act = actor if learner == "TD3" else (lambda o: actor.sample(o)[0])
+    obs, _ = env.reset(seed=0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        a = act(torch.as_tensor(obs, dtype=torch.float32))
+        a = (a + 0.2 * torch.randn_like(a)).clamp(-1, 1).numpy()
+        obs, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return (time.perf_counter() - start) / steps
 
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
-    rows = []
+    warnings.filterwarnings("ignore", category=DeprecationWarning)  # gymnasium's "v4 is out of date"
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    learners = {
+        "TD3": (args.td3_env, args.td3_steps, (400, 300), td3_update_flops),
+        "SAC": (args.sac_env, args.sac_steps, (512, 512), sac_update_flops),
+    }
     with tempfile.TemporaryDirectory() as tmp:
-        runs = os.path.join(tmp, "runs")
-        # TD3: the paper's [400, 300] and lr 1e-3 in both, one gradient step per env step after learning_starts
-        td3 = ["--algo", "td3", "--hidden-sizes", "400", "300", "--learning-rate", "1e-3"]
-        rows.append(off_policy_row("TD3", "vlbirl_td3.py", args.td3_env, args.td3_steps, args.td3_learning_starts, td3, tmp))
-        # SAC: the paper's Assistive Gym settings in both ([512, 512], lr 3e-4, gamma 0.97, action noise 0.2)
-        sac = ["--algo", "sac", "--hidden-sizes", "512", "512", "--learning-rate", "3e-4", "--gamma", "0.97"]
-        sac += ["--exploration-noise", "0.2"]
-        rows.append(
-            off_policy_row("SAC", "vlbirl_sac_assistive.py", args.sac_env, args.sac_steps, args.sac_learning_starts, sac, tmp)
-        )
-        # PPO: vlbirl_ppo.py's learner settings in both (8 envs x 256 steps, 10 epochs, minibatch 100, [64, 64])
-        steps = str(args.ppo_steps)
-        common = ["--env-id", args.ppo_env, "--total-timesteps", steps, "--eval-freq", steps, "--eval-episodes", "1"]
-        ppo_flags = [
-            "--num-envs",
-            "8",
-            "--num-steps",
-            "256",
-            "--update-epochs",
-            "10",
-            "--minibatch-size",
-            "100",
-            "--learning-rate",
-            "1e-3",
-            "--gamma",
-            "0.99",
-            "--gae-lambda",
-            "0.95",
-            "--hidden-sizes",
-            "64",
-            "64",
-        ]
-        plain = run(
-            [
-                "collect_experts.py",
-                *common,
-                "--algo",
-                "ppo",
-                *ppo_flags,
-                "--num-episodes",
-                "1",
-                "--output",
-                os.path.join(tmp, "ppo.npz"),
-                "--runs-dir",
-                runs,
-            ],
-            ROOT,
-        )
-        demos = ["--expert-data", os.path.join(tmp, "ppo.npz")]
-        irl = run(["vlbirl_ppo.py", *common, *demos, "--final-eval-episodes", "1", "--runs-dir", runs], ROOT)
-        rows.append(("PPO", args.ppo_env, args.ppo_steps, float(re.search(r"at SPS (\d+)", plain).group(1)), irl_sps(irl)))
+        ref_dir = os.path.join(tmp, args.ref)
+        subprocess.run(["git", "worktree", "prune"], cwd=ROOT)  # worktrees of earlier runs that were killed
+        worktree = ["git", "worktree", "add", "--detach", ref_dir, args.ref]
+        proc = subprocess.run(worktree, cwd=ROOT, capture_output=True, text=True)
+        if proc.returncode != 0:
+            sys.exit(f"error: cannot check out --ref {args.ref}: {proc.stderr.strip()}")
+        try:
+            sps: dict[tuple[str, str], list[float]] = {}
+            peaks, step_times = [], {name: [] for name in learners}
+            for i in range(args.rounds):
+                peaks.append(matmul_peak())
+                for name, (env_id, steps, hidden, _) in learners.items():
+                    step_times[name].append(env_and_act_time(name, env_id, hidden))
+                    for variant, (cmd, cwd) in variants(name, env_id, steps, args.learning_starts, ref_dir).items():
+                        runs = os.path.join(tmp, f"runs-{name}-{i}-{len(sps)}")
+                        out = ["--output", runs + "-demos.npz"] if variant == "plain" else []  # never experts/
+                        run([*cmd, "--runs-dir", runs, *out], cwd)
+                        sps.setdefault((name, variant), []).append(learning_sps(runs))
+                        print(f"round {i + 1}: {name} {variant}: {sps[name, variant][-1]:.1f} SPS", flush=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", ref_dir], cwd=ROOT, capture_output=True)
 
-    print("\n| learner | env | steps | plain SPS (collect_experts.py) | VLB-IRL SPS | ratio |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for learner, env_id, steps, plain_sps, vlb_sps in rows:
-        print(f"| {learner} | {env_id} | {steps:,} | {plain_sps:.0f} | {vlb_sps:.0f} | {vlb_sps / plain_sps:.2f} |")
+    peak = statistics.median(peaks)
+    print(f"\nfp32 matmul peak, one thread: {peak:.1f} GFLOP/s (median of {args.rounds}; {min(peaks):.1f}-{max(peaks):.1f})")
+    print("\n| learner | env | variant | SPS (median) | rounds | GFLOP/s | of floor | vs VLB-IRL |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for name, (env_id, _, hidden, count) in learners.items():
+        env = gym.make(env_id)
+        flops = count(env.observation_space.shape[0], env.action_space.shape[0], hidden)
+        step_time = statistics.median(step_times[name])
+        floor = flops / (peak * 1e9) + step_time
+        ours = statistics.median(sps[name, "VLB-IRL"])
+        for (learner, variant), values in sps.items():
+            if learner != name:
+                continue
+            med = statistics.median(values)
+            rounds = ", ".join(f"{v:.1f}" for v in values)
+            gflops = flops * med / 1e9
+            row = [name, env_id, variant, f"{med:.1f}", rounds, f"{gflops:.1f}", f"{floor * med:.2f}", f"{med / ours:.2f}"]
+            print("| " + " | ".join(row) + " |")
+        print(f"{name}: {flops / 1e9:.3f} GFLOP an env step; env step + action {step_time * 1e3:.2f} ms", end="")
+        print(f"; floor {1 / floor:.1f} SPS")

@@ -1,0 +1,146 @@
+"""--resume in the three VLB-IRL scripts: a killed run finishes, and what resume.pt holds is what the run goes on with."""
+
+import glob
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from conftest import ROOT, error_line, run_script
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+# One iteration is ITERATION env steps in each script; a checkpoint after each.
+ITERATION = {"vlbirl_td3.py": 500, "vlbirl_sac_assistive.py": 500, "vlbirl_ppo.py": 512}
+FLAGS = {
+    "vlbirl_td3.py": ("--rollout-steps", "500", "--gradient-steps", "50", "--learning-starts", "500"),
+    "vlbirl_sac_assistive.py": ("--rollout-steps", "500", "--gradient-steps", "50", "--learning-starts", "500"),
+    "vlbirl_ppo.py": ("--num-envs", "2", "--num-steps", "256", "--update-epochs", "1"),
+}
+SCRIPTS = list(FLAGS)
+
+
+@pytest.fixture
+def demos(request, script):
+    fixture = {
+        "vlbirl_td3.py": "tiny_demos",
+        "vlbirl_sac_assistive.py": "tiny_sac_demos",
+        "vlbirl_ppo.py": "tiny_discrete_demos",
+    }
+    return request.getfixturevalue(fixture[script])
+
+
+def command(script: str, demos: str, runs: str, iterations: int) -> list[str]:
+    step = ITERATION[script]
+    env_id = os.path.basename(demos).removesuffix(".npz")
+    return [
+        *("--env-id", env_id, "--expert-data", demos, "--runs-dir", runs, *FLAGS[script], "--hidden-sizes", "16", "16"),
+        *("--total-timesteps", str(iterations * step), "--eval-freq", str(step), "--checkpoint-freq", str(step)),
+        *("--eval-episodes", "1", "--final-eval-episodes", "2"),
+    ]
+
+
+def the_run(runs: str) -> str:
+    (run_dir,) = glob.glob(os.path.join(runs, "*"))
+    return run_dir
+
+
+def load(path: str) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def assert_same(a, b, where: str = ""):
+    """Nested state dicts (tensors, numbers, lists, dicts) equal, exactly."""
+    if isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_a_killed_run_resumes_from_its_last_checkpoint_and_finishes(script, demos, tmp_path):
+    runs = str(tmp_path / "runs")
+    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
+    proc = subprocess.Popen(
+        [sys.executable, os.path.join(ROOT, script), *command(script, demos, runs, 6)],
+        cwd=str(tmp_path),
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 120
+    while not glob.glob(os.path.join(runs, "*", "resume.pt")) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)  # no chance to clean up: what is on disk is all there is
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+    run_dir = the_run(runs)
+    assert not os.path.exists(os.path.join(run_dir, "summary.json"))
+    saved_step = load(os.path.join(run_dir, "resume.pt"))["global_step"]
+    assert 0 < saved_step < 6 * ITERATION[script]
+
+    out = run_script(script, "--resume", run_dir, cwd=str(tmp_path)).stdout
+    assert f"resumed {run_dir} at step {saved_step}" in out
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["total_timesteps"] == 6 * ITERATION[script] and summary["resumed_at"] == [saved_step]
+    assert summary["provenance"]["git_commit"] and "torch" in summary["provenance"]
+    # one TensorBoard history: each evaluation step once, in order, up to the end (none lost, none twice)
+    events = EventAccumulator(run_dir)
+    events.Reload()
+    steps = [e.step for e in events.Scalars("eval/return_mean")]
+    assert steps == sorted(set(steps)) and steps[-1] == 6 * ITERATION[script]
+    assert saved_step in steps and saved_step + ITERATION[script] in steps
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_resume_goes_on_with_exactly_what_was_saved(script, demos, tmp_path):
+    runs = str(tmp_path / "runs")
+    run_script(script, *command(script, demos, runs, 2), cwd=str(tmp_path))
+    run_dir = the_run(runs)
+    saved = load(os.path.join(run_dir, "resume.pt"))
+    assert saved["global_step"] == 2 * ITERATION[script]
+
+    # resumed at its own budget: nothing to train, and final.pt holds the networks and optimizers it resumed with
+    run_script(script, "--resume", run_dir, "--save-model", cwd=str(tmp_path))
+    final = load(os.path.join(run_dir, "final.pt"))
+    nets = [k for k in saved if k.endswith("optimizer") or k in ("actor", "qf", "actor_target", "qf_target", "agent")]
+    for key in [*nets, "classifier", "reward_net", *(["log_alpha"] if "log_alpha" in saved else [])]:
+        assert_same(saved[key], final[key], key)
+
+    # resumed with a larger budget: B goes on from the saved rows, and the optimizers from their saved state
+    shutil.copy(os.path.join(run_dir, "resume.pt"), tmp_path / "saved.pt")
+    run_script(script, "--resume", run_dir, "--total-timesteps", str(3 * ITERATION[script]), cwd=str(tmp_path))
+    after = load(os.path.join(run_dir, "resume.pt"))
+    assert after["global_step"] == 3 * ITERATION[script] and after["resumed_at"] == [2 * ITERATION[script]]
+    n = len(saved["buffer"]["obs"])
+    assert len(after["buffer"]["obs"]) == n + ITERATION[script]
+    for key, rows in saved["buffer"].items():
+        assert torch.equal(after["buffer"][key][:n], rows), key
+    opt = "optimizer" if script == "vlbirl_ppo.py" else "qf_optimizer"
+    steps_before = saved[opt]["state"][0]["step"].item()
+    # both saved iterations updated the learner as often as the third does: counted on from the saved Adam state
+    assert after[opt]["state"][0]["step"].item() == 1.5 * steps_before > 0
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_resume_refuses_what_it_cannot_continue(script, demos, tmp_path):
+    assert "holds no resume.pt" in error_line(script, "--resume", str(tmp_path))
+    runs = str(tmp_path / "runs")
+    run_script(script, *command(script, demos, runs, 2), cwd=str(tmp_path))
+    run_dir = the_run(runs)
+    line = error_line(script, "--resume", run_dir, "--seed", "7")
+    assert "--seed cannot change" in line and "--total-timesteps" in line
+    assert "is below the" in error_line(script, "--resume", run_dir, "--total-timesteps", "10")
