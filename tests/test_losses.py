@@ -1,5 +1,6 @@
 """The losses of vlbirl_td3.py against their closed forms, and where their gradients go."""
 
+import copy
 import math
 from types import SimpleNamespace
 
@@ -8,6 +9,7 @@ import pytest
 import torch
 from torch.distributions import Bernoulli, kl_divergence
 
+import collect_experts
 import vlbirl_td3 as v
 
 OBS, ACT = 5, 2
@@ -232,3 +234,35 @@ def test_mean_penalty_stops_the_reward_drift():
     free, pinned = drift(0.0), drift(0.1)
     assert free < -100.0  # with V detached, the reward runs away on pairs that q cannot match
     assert -5.0 < pinned < 0.0  # the KL's constant push balances the penalty's 2 * mean_coef * mu
+
+
+@pytest.mark.parametrize("module", [v, collect_experts], ids=["vlbirl_td3", "collect_experts"])
+def test_q1_alone_gives_the_actor_the_gradient_of_both_critics_first_head_and_the_critics_none(module):
+    torch.manual_seed(0)
+    actor = module.Actor(OBS, ACT, (32, 32), -np.ones(ACT), np.ones(ACT))
+    qf = module.TwinQ(OBS, ACT, (32, 32))
+    obs, _, _ = batch(16)
+    torch.testing.assert_close(qf.q1(obs, actor(obs)), qf(obs, actor(obs))[0])
+    (-qf(obs, actor(obs))[0].mean()).backward()  # what the actor loss was: both critics forward, Q1 used
+    reference = [p.grad.clone() for p in actor.parameters()]
+    actor.zero_grad(set_to_none=True)
+    qf.zero_grad(set_to_none=True)
+    (-qf.q1(obs, actor(obs)).mean()).backward()
+    for p, g in zip(actor.parameters(), reference, strict=True):
+        torch.testing.assert_close(p.grad, g)
+    assert all(p.grad is None for p in qf.parameters())  # no critic weight gradients computed at all
+
+
+def test_fused_adam_takes_the_same_steps_as_the_default_one():
+    torch.manual_seed(0)
+    qf = v.TwinQ(OBS, ACT, (32, 32))
+    fused, default = copy.deepcopy(qf), copy.deepcopy(qf)
+    optimizers = torch.optim.Adam(fused.parameters(), lr=1e-3, fused=True), torch.optim.Adam(default.parameters(), lr=1e-3)
+    for step in range(5):
+        obs, act, _ = batch(32, seed=step)
+        for net, opt in zip((fused, default), optimizers, strict=True):
+            opt.zero_grad()
+            net(obs, act).pow(2).mean().backward()
+            opt.step()
+    for a, b in zip(fused.parameters(), default.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)

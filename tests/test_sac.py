@@ -159,6 +159,22 @@ def test_soft_value_is_min_q_minus_alpha_log_pi():
     torch.testing.assert_close(value, torch.minimum(q[0], q[1]) - 0.3 * log_prob)
 
 
+def test_sac_actor_loss_is_alpha_log_pi_minus_min_q_and_trains_the_actor_only():
+    torch.manual_seed(0)
+    actor, qf = v.Actor(OBS, ACT, (16,), -np.ones(ACT), np.ones(ACT)), v.TwinQ(OBS, ACT, (16,))
+    obs, alpha = torch.randn(32, OBS), torch.tensor(0.3)
+    torch.manual_seed(5)
+    loss, log_prob = v.sac_actor_loss(actor, qf, obs, alpha)
+    loss.backward()
+    torch.manual_seed(5)
+    actions, reference_log_prob = actor.sample(obs)
+    q = qf(obs, actions)
+    torch.testing.assert_close(loss, (0.3 * reference_log_prob - torch.minimum(q[0], q[1])).mean())
+    torch.testing.assert_close(log_prob, reference_log_prob)
+    assert all(p.grad is None for p in qf.parameters()) and all(p.requires_grad for p in qf.parameters())
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in actor.parameters())
+
+
 @pytest.mark.parametrize("entropy_gap, direction", [(+1.0, +1), (-1.0, -1)])
 def test_alpha_rises_when_entropy_is_below_target_and_falls_above(entropy_gap, direction):
     target_entropy = -2.0

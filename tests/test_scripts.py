@@ -53,6 +53,7 @@ def test_demo_file_has_the_documented_arrays(tiny_demos):
     np.testing.assert_array_equal(ends + 1, np.cumsum(data["episode_lengths"]))
     meta = json.loads(str(data["meta"]))
     assert meta["env_id"] == TINY_ENV and meta["algo"] == "td3" and "gymnasium" in meta["versions"]
+    assert len(meta["versions"]["git_commit"]) == 40 and isinstance(meta["versions"]["git_dirty"], bool)
 
 
 def test_expert_checkpoint_loads_with_weights_only(tiny_demos):
