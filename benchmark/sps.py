@@ -1,7 +1,7 @@
 """Benchmark (not a test): how fast the off-policy learners run against what this CPU allows, and every speed claim as a
 ratio measured side by side in one run.
 
-    python benchmark/sps.py                      # TD3 (Hopper-v4) and SAC (Reacher-v4), 3 interleaved rounds
+    python benchmark/sps.py                      # TD3 (Hopper-v4), SAC (Reacher-v4), PPO: 3 interleaved rounds
     python benchmark/sps.py --ref 655e145        # the same scripts at another commit beside them
 
 For each learner it runs, round after round in the same order, three variants on the same env, network sizes and
@@ -12,10 +12,13 @@ the final evaluation are left out. Medians over the rounds are printed.
 
 The floor is the time a learning step cannot go below on this core: the FLOPs of one update of the current code
 (counted with torch's FlopCounterMode, backward included) over the fp32 matmul peak measured in the same run, plus
-the measured time of one env step and one action. "of floor" is floor time / measured time (1.0 = at the floor).
+the measured time of one env step and one action. "of floor" is floor time / measured time (1.0 = at the floor), and
+"GFLOP/s" is the current update's FLOPs an env step times the SPS (the older code at --ref does more FLOPs a step).
+PPO, on-policy and env-bound, gets SPS and ratios only.
 """
 
 import copy
+import math
 import os
 import statistics
 import subprocess
@@ -24,6 +27,7 @@ import tempfile
 import time
 import warnings
 from dataclasses import dataclass
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -45,6 +49,8 @@ class Args:
     """the git commit or branch whose VLB-IRL scripts run beside this checkout's (default: the one before --resume)"""
     rounds: int = 3
     """interleaved rounds; medians are printed"""
+    learners: tuple[Literal["TD3", "SAC", "PPO"], ...] = ("TD3", "SAC", "PPO")
+    """the learners to measure"""
     td3_env: str = "Hopper-v4"
     """env of the TD3 rows (its demonstrations: experts/{env}.npz)"""
     td3_steps: int = 5_000
@@ -53,8 +59,12 @@ class Args:
     """env of the SAC rows"""
     sac_steps: int = 3_000
     """env steps of each SAC run"""
+    ppo_env: str = "LunarLander-v3"
+    """env of the PPO rows"""
+    ppo_steps: int = 8 * 256 * 6
+    """env steps of each PPO run (six rollouts of vlbirl_ppo.py's 8 envs x 256 steps)"""
     learning_starts: int = 1_000
-    """random steps before the first update, in every run"""
+    """random steps before the first update, in every off-policy run"""
 
 
 def run(cmd: list[str], cwd: str) -> None:
@@ -64,28 +74,33 @@ def run(cmd: list[str], cwd: str) -> None:
         sys.exit(f"error: {' '.join(cmd[:3])} failed in {cwd}:\n{proc.stdout[-1500:]}\n{proc.stderr[-1500:]}")
 
 
-def learning_sps(runs_dir: str) -> float:
-    """Env steps per second between the first and the last logged critic loss of the one run in runs_dir."""
+def learning_sps(runs_dir: str, tag: str) -> float:
+    """Env steps per second between the first and the last logged loss `tag` of the one run in runs_dir."""
     (run_dir,) = [os.path.join(runs_dir, d) for d in os.listdir(runs_dir)]
     events = EventAccumulator(run_dir, size_guidance={"scalars": 0})
     events.Reload()
-    qf = events.Scalars("losses/qf_loss")
-    if len(qf) < 2:
-        sys.exit(f"error: {run_dir} logged fewer than two critic losses; give the runs more steps")
-    return (qf[-1].step - qf[0].step) / (qf[-1].wall_time - qf[0].wall_time)
+    logged = events.Scalars(tag)
+    if len(logged) < 2:
+        sys.exit(f"error: {run_dir} logged {tag} fewer than two times; give the runs more steps")
+    return (logged[-1].step - logged[0].step) / (logged[-1].wall_time - logged[0].wall_time)
 
 
 def variants(learner: str, env_id: str, steps: int, starts: int, ref_dir: str) -> dict[str, tuple[list[str], str]]:
     """The three runs of one learner: (command, working folder) for this checkout, for --ref and for the plain learner."""
-    script = {"TD3": "vlbirl_td3.py", "SAC": "vlbirl_sac_assistive.py"}[learner]
-    sizes = {"TD3": ["400", "300"], "SAC": ["512", "512"]}[learner]
-    common = ["--env-id", env_id, "--total-timesteps", str(steps), "--learning-starts", str(starts)]
-    common += ["--hidden-sizes", *sizes, "--eval-freq", str(steps), "--eval-episodes", "1"]
+    script = {"TD3": "vlbirl_td3.py", "SAC": "vlbirl_sac_assistive.py", "PPO": "vlbirl_ppo.py"}[learner]
+    sizes = {"TD3": ["400", "300"], "SAC": ["512", "512"], "PPO": ["64", "64"]}[learner]
+    common = ["--env-id", env_id, "--total-timesteps", str(steps), "--hidden-sizes", *sizes]
+    common += ["--eval-freq", str(steps), "--eval-episodes", "1"]
+    common += ["--learning-starts", str(starts)] if learner != "PPO" else []
     irl = [script, *common, "--expert-data", os.path.join(ROOT, "experts", f"{env_id}.npz"), "--final-eval-episodes", "1"]
+    plain = ["collect_experts.py", *common, "--algo", learner.lower()]
+    if learner == "TD3":  # vlbirl_td3.py's learner settings in both
+        plain += ["--learning-rate", "1e-3", "--exploration-noise", "0.2"]
     if learner == "SAC":  # the paper's Assistive Gym learner in both
-        common += ["--learning-rate", "3e-4", "--gamma", "0.97"]
-    plain = ["collect_experts.py", *common, "--algo", learner.lower(), "--exploration-noise", "0.2"]
-    plain += ["--learning-rate", "1e-3"] if learner == "TD3" else []
+        plain += ["--learning-rate", "3e-4", "--gamma", "0.97", "--exploration-noise", "0.2"]
+    if learner == "PPO":  # vlbirl_ppo.py's: 8 envs x 256 steps, 10 epochs, minibatch 100
+        plain += ["--num-envs", "8", "--num-steps", "256", "--update-epochs", "10", "--minibatch-size", "100"]
+        plain += ["--learning-rate", "1e-3", "--gamma", "0.99", "--gae-lambda", "0.95"]
     plain += ["--num-episodes", "1", "--log-freq", "1000", "--checkpoint-freq", str(steps)]
     return {
         "VLB-IRL": ([*irl, "--checkpoint-freq", str(steps)], ROOT),
@@ -94,10 +109,10 @@ def variants(learner: str, env_id: str, steps: int, starts: int, ref_dir: str) -
     }
 
 
-def matmul_peak() -> float:
-    """Best fp32 GFLOP/s of one thread over the matmul shapes of these networks, and a large square one."""
+def matmul_peak(shapes=((256, 400, 300), (256, 300, 400), (256, 512, 512))) -> float:
+    """Best fp32 GFLOP/s of one thread over matmuls of the shapes these updates run (batch 256, hidden layers)."""
     best = 0.0
-    for m, k, n in [(256, 400, 300), (256, 512, 512), (512, 512, 512), (1024, 1024, 1024)]:
+    for m, k, n in shapes:
         a, b = torch.randn(m, k), torch.randn(k, n)
         for _ in range(5):
             a @ b
@@ -168,10 +183,12 @@ if __name__ == "__main__":
     warnings.filterwarnings("ignore", category=DeprecationWarning)  # gymnasium's "v4 is out of date"
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
-    learners = {
-        "TD3": (args.td3_env, args.td3_steps, (400, 300), td3_update_flops),
-        "SAC": (args.sac_env, args.sac_steps, (512, 512), sac_update_flops),
+    learners = {  # env, steps, network sizes, the loss logged once an iteration, the update's FLOP count
+        "TD3": (args.td3_env, args.td3_steps, (400, 300), "losses/qf_loss", td3_update_flops),
+        "SAC": (args.sac_env, args.sac_steps, (512, 512), "losses/qf_loss", sac_update_flops),
+        "PPO": (args.ppo_env, args.ppo_steps, (64, 64), "losses/policy_loss", None),
     }
+    learners = {name: learners[name] for name in args.learners}
     with tempfile.TemporaryDirectory() as tmp:
         ref_dir = os.path.join(tmp, args.ref)
         subprocess.run(["git", "worktree", "prune"], cwd=ROOT)  # worktrees of earlier runs that were killed
@@ -181,28 +198,31 @@ if __name__ == "__main__":
             sys.exit(f"error: cannot check out --ref {args.ref}: {proc.stderr.strip()}")
         try:
             sps: dict[tuple[str, str], list[float]] = {}
-            peaks, step_times = [], {name: [] for name in learners}
+            peaks, squares, step_times = [], [], {name: [] for name in learners}
             for i in range(args.rounds):
                 peaks.append(matmul_peak())
-                for name, (env_id, steps, hidden, _) in learners.items():
-                    step_times[name].append(env_and_act_time(name, env_id, hidden))
+                squares.append(matmul_peak([(1024, 1024, 1024)]))
+                for name, (env_id, steps, hidden, tag, count) in learners.items():
+                    if count:
+                        step_times[name].append(env_and_act_time(name, env_id, hidden))
                     for variant, (cmd, cwd) in variants(name, env_id, steps, args.learning_starts, ref_dir).items():
                         runs = os.path.join(tmp, f"runs-{name}-{i}-{len(sps)}")
                         out = ["--output", runs + "-demos.npz"] if variant == "plain" else []  # never experts/
                         run([*cmd, "--runs-dir", runs, *out], cwd)
-                        sps.setdefault((name, variant), []).append(learning_sps(runs))
+                        sps.setdefault((name, variant), []).append(learning_sps(runs, tag))
                         print(f"round {i + 1}: {name} {variant}: {sps[name, variant][-1]:.1f} SPS", flush=True)
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", ref_dir], cwd=ROOT, capture_output=True)
 
     peak = statistics.median(peaks)
-    print(f"\nfp32 matmul peak, one thread: {peak:.1f} GFLOP/s (median of {args.rounds}; {min(peaks):.1f}-{max(peaks):.1f})")
+    print(f"\nfp32 matmul peak, one thread, the updates' shapes: {peak:.1f} GFLOP/s ({min(peaks):.1f}-{max(peaks):.1f})")
+    print(f"(1024 x 1024 x 1024, for reference: {statistics.median(squares):.1f} GFLOP/s)")
     print("\n| learner | env | variant | SPS (median) | rounds | GFLOP/s | of floor | vs VLB-IRL |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for name, (env_id, _, hidden, count) in learners.items():
+    for name, (env_id, _, hidden, _, count) in learners.items():
         env = gym.make(env_id)
-        flops = count(env.observation_space.shape[0], env.action_space.shape[0], hidden)
-        step_time = statistics.median(step_times[name])
+        flops = count(env.observation_space.shape[0], env.action_space.shape[0], hidden) if count else math.nan
+        step_time = statistics.median(step_times[name]) if count else math.nan
         floor = flops / (peak * 1e9) + step_time
         ours = statistics.median(sps[name, "VLB-IRL"])
         for (learner, variant), values in sps.items():
@@ -212,6 +232,8 @@ if __name__ == "__main__":
             rounds = ", ".join(f"{v:.1f}" for v in values)
             gflops = flops * med / 1e9
             row = [name, env_id, variant, f"{med:.1f}", rounds, f"{gflops:.1f}", f"{floor * med:.2f}", f"{med / ours:.2f}"]
+            row = [cell.replace("nan", "-") for cell in row]
             print("| " + " | ".join(row) + " |")
-        print(f"{name}: {flops / 1e9:.3f} GFLOP an env step; env step + action {step_time * 1e3:.2f} ms", end="")
-        print(f"; floor {1 / floor:.1f} SPS")
+        if count:
+            print(f"{name}: {flops / 1e9:.3f} GFLOP an env step; env step + action {step_time * 1e3:.2f} ms", end="")
+            print(f"; floor {1 / floor:.1f} SPS")
