@@ -790,8 +790,8 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
             env_act = action.cpu().numpy() if discrete else action.clamp(low, high).cpu().numpy()
             o, reward, terminated, truncated, info = envs.step(env_act)
             reward = torch.as_tensor(reward, dtype=torch.float32, device=device)
-            if truncated.any():  # bootstrap through the time limit from the real last observation
-                idx = np.flatnonzero(truncated & ~terminated)
+            idx = np.flatnonzero(truncated & ~terminated)  # a step both terminated and truncated is terminal
+            if len(idx):  # bootstrap through the time limit from the real last observation
                 final = torch.as_tensor(np.stack(info["final_obs"][idx]), dtype=torch.float32, device=device)
                 with torch.no_grad():
                     reward[idx] += args.gamma * agent.value(final)

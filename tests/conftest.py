@@ -12,9 +12,12 @@ sys.path.insert(0, ROOT)
 TINY_ENV = "InvertedPendulum-v4"
 
 
-def run_script(script: str, *args: str, cwd: str | None = None, check: bool = True) -> subprocess.CompletedProcess:
-    """Run one of the project's scripts as a user would, on one torch thread, and return what it printed."""
-    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
+def run_script(
+    script: str, *args: str, cwd: str | None = None, check: bool = True, env: dict | None = None
+) -> subprocess.CompletedProcess:
+    """Run one of the project's scripts as a user would, on one torch thread, and return what it printed; `env`
+    adds environment variables."""
+    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning", **(env or {})}
     proc = subprocess.run(
         [sys.executable, os.path.join(ROOT, script), *args], cwd=cwd or ROOT, env=env, capture_output=True, text=True
     )

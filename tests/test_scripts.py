@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import TINY_ENV, error_line, run_script
+from conftest import ROOT, TINY_ENV, error_line, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import collect_experts
@@ -287,3 +287,21 @@ def test_capture_video_without_moviepy_says_how_to_install(tiny_demos):
     else:
         pytest.skip("moviepy is installed: there is no error to show")
     assert "pip install moviepy" in bad("--env-id", TINY_ENV, "--expert-data", tiny_demos, "--capture-video")
+
+
+@pytest.mark.parametrize("algo", ["ppo", "a2c"])
+@pytest.mark.parametrize("kind", ["terminates", "truncates", "both"])
+def test_collect_actor_critic_runs_through_every_way_an_episode_ends(algo, kind, tmp_path):
+    """An episode that is terminated and truncated on the same step (a pole that falls at the time limit) crashed
+    the PPO loop once (np.stack of an empty list)."""
+    env = {"PYTHONPATH": os.path.join(ROOT, "tests")}
+    out = str(tmp_path / "demos.npz")
+    flags = ("--total-timesteps", "64", "--num-envs", "2", "--num-steps", "16", "--eval-freq", "64", "--eval-episodes", "1")
+    run_script(
+        "collect_experts.py", "--env-id", f"toy_envs:Countdown-{kind}-v0", "--algo", algo, *flags,
+        "--num-episodes", "2", "--output", out, "--runs-dir", str(tmp_path / "runs"), cwd=str(tmp_path), env=env,
+    )  # fmt: skip
+    with np.load(out, allow_pickle=False) as f:
+        terminations, truncations = f["terminations"], f["truncations"]
+    assert len(terminations) == 10 and terminations[[4, 9]].all() == (kind != "truncates")
+    assert truncations[[4, 9]].all() == (kind != "terminates")

@@ -1,0 +1,37 @@
+"""Tiny envs with known dynamics, for the rollout loops: `gym.make("toy_envs:Countdown-v0")` imports this module
+(the scripts run with tests/ on PYTHONPATH) and registers them.
+
+Countdown: the observation is [steps taken], the reward 1 a step; the episode terminates after `terminate_at`
+steps (if given) and is truncated by the time limit. Registered so that each way of ending happens:
+- Countdown-terminates-v0: terminates at step 5, time limit 50;
+- Countdown-truncates-v0: never terminates, time limit 5;
+- Countdown-both-v0: terminates at step 5 and the time limit is 5: terminated and truncated on the same step.
+Discrete actions (2) for PPO and A2C; the -box- variants have a one-dimensional Box action for TD3 and SAC.
+"""
+
+import gymnasium as gym
+import numpy as np
+
+
+class Countdown(gym.Env):
+    def __init__(self, terminate_at: int | None = None, box: bool = False):
+        self.terminate_at, self.t = terminate_at, 0
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32) if box else gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([0.0], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        terminated = self.terminate_at is not None and self.t >= self.terminate_at
+        return np.array([float(self.t)], np.float32), 1.0, terminated, False, {}
+
+
+for kind, terminate_at, limit in (("terminates", 5, 50), ("truncates", None, 5), ("both", 5, 5)):
+    for box in (False, True):
+        env_id = f"Countdown-{'box-' if box else ''}{kind}-v0"
+        if env_id not in gym.registry:
+            gym.register(env_id, Countdown, max_episode_steps=limit, kwargs=dict(terminate_at=terminate_at, box=box))
