@@ -1033,7 +1033,9 @@ if __name__ == "__main__":
         "expert_return_mean": expert_mean,
         "expert_return_std": float(expert_returns.std()),
         "random_return_mean": random_mean,
-        "normalized_score": (float(returns.mean()) - random_mean) / (expert_mean - random_mean),
+        "normalized_score": (float(returns.mean()) - random_mean) / (expert_mean - random_mean)
+        if expert_mean != random_mean
+        else math.nan,  # undefined where the expert does no better than random actions
         "ile": ile(returns),
         "ile_episodes": min(len(returns), len(expert_returns)),
         "final_eval_episodes": len(returns),

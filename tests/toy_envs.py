@@ -14,8 +14,8 @@ import numpy as np
 
 
 class Countdown(gym.Env):
-    def __init__(self, terminate_at: int | None = None, box: bool = False):
-        self.terminate_at, self.t = terminate_at, 0
+    def __init__(self, terminate_at: int | None = None, box: bool = False, render_mode: str | None = None):
+        self.terminate_at, self.t, self.render_mode = terminate_at, 0, render_mode
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32) if box else gym.spaces.Discrete(2)
 

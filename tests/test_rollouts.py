@@ -1,0 +1,63 @@
+"""What the rollout loops of the three VLB-IRL scripts put in B, read back from the run's resume.pt, on the Countdown envs
+of toy_envs.py, whose every transition is known: obs [t] -> next obs [t + 1], reward 1, the end at step 5."""
+
+import glob
+import os
+
+import numpy as np
+import pytest
+import torch
+from conftest import ROOT, run_script
+
+TOY_ENV = {"PYTHONPATH": os.path.join(ROOT, "tests")}
+KINDS = ["terminates", "truncates", "both"]
+OFF_POLICY = ("--rollout-steps", "500", "--gradient-steps", "10", "--learning-starts", "500")
+LOOPS = {  # action kind, flags, env steps
+    "vlbirl_td3.py": ("box-", OFF_POLICY, 1000),
+    "vlbirl_sac_assistive.py": ("box-", OFF_POLICY, 1000),
+    "vlbirl_ppo.py": ("", ("--num-envs", "2", "--num-steps", "256", "--update-epochs", "1"), 1024),
+}
+
+
+def countdown_demos(path: str, kind: str, box: bool, episodes: int = 2) -> str:
+    """Demonstrations of Countdown written by hand, in collect_experts.py's format."""
+    t = np.tile(np.arange(5), episodes)
+    ends = t == 4
+    actions = np.zeros((len(t), 1), np.float32) if box else np.zeros(len(t), np.int64)
+    np.savez(
+        path,
+        obs=t[:, None].astype(np.float32),
+        next_obs=(t + 1)[:, None].astype(np.float32),
+        actions=actions,
+        rewards=np.ones(len(t), np.float32),
+        terminations=ends & (kind != "truncates"),
+        truncations=ends & (kind != "terminates"),
+        episode_returns=np.full(episodes, 5.0),
+        episode_lengths=np.full(episodes, 5),
+        episode_seeds=np.arange(episodes) + 10_000,
+    )
+    return path
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("script", list(LOOPS))
+def test_b_holds_the_real_last_observation_and_terminations_only(script, kind, tmp_path):
+    prefix, flags, steps = LOOPS[script]
+    env_id = f"toy_envs:Countdown-{prefix}{kind}-v0"
+    demos = countdown_demos(str(tmp_path / "demos.npz"), kind, box=bool(prefix))
+    run_script(
+        script, "--env-id", env_id, "--expert-data", demos, *flags, "--total-timesteps", str(steps),
+        "--hidden-sizes", "16", "16", "--eval-freq", str(steps), "--eval-episodes", "1", "--final-eval-episodes", "1",
+        "--runs-dir", str(tmp_path / "runs"), cwd=str(tmp_path), env=TOY_ENV,
+    )  # fmt: skip
+    (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
+    b = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["buffer"]
+    obs, next_obs = b["obs"][:, 0], b["next_obs"][:, 0]
+    assert len(obs) == steps
+    # s' is the step's own next observation, never the next episode's first one: [t] -> [t + 1], up to [5]
+    torch.testing.assert_close(next_obs, obs + 1)
+    assert set(obs.tolist()) == {0.0, 1.0, 2.0, 3.0, 4.0}
+    assert torch.equal(b["true_rewards"], torch.ones(steps))
+    # terminated marks the step into [5] when the env terminates there; a time limit alone never does
+    expected = (next_obs == 5).float() * (kind != "truncates")
+    assert torch.equal(b["terminations"], expected)
