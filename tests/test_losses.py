@@ -266,3 +266,33 @@ def test_fused_adam_takes_the_same_steps_as_the_default_one():
             opt.step()
     for a, b in zip(fused.parameters(), default.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_the_irl_core_is_the_same_text_in_the_three_scripts():
+    """The losses, the classifier, the reward net and the IRL update are copies (each script stands alone); the tests
+    of this file exercise vlbirl_td3.py's, so the copies must not drift."""
+    import inspect
+
+    import vlbirl_ppo
+    import vlbirl_sac_assistive
+
+    core = ("bernoulli_reverse_kl", "classifier_loss", "optimality_logits", "reward_loss", "irl_update")
+    core += ("Classifier", "RewardNet", "resumed_args", "save_atomic", "set_rng_state")
+    for name in core:
+        text = inspect.getsource(getattr(v, name))
+        for module in (vlbirl_ppo, vlbirl_sac_assistive):
+            assert inspect.getsource(getattr(module, name)) == text, f"{name} of {module.__name__} differs"
+
+
+def test_td3_target_takes_the_smaller_of_the_two_target_critics():
+    _, reward_net, actor, qf = nets()
+    obs, act, next_obs = batch(16)
+    with torch.no_grad():  # mu = 3 everywhere; Q'_1 = 10 and Q'_2 = 4 everywhere
+        for p in qf.parameters():
+            p.zero_()
+        qf.layers[-1].bias.copy_(torch.tensor([10.0, 4.0]).view(2, 1, 1))
+        reward_net.head.weight.zero_()
+        reward_net.head.bias.copy_(torch.tensor([3.0, -5.0]))
+    args = SimpleNamespace(policy_reward="mean", policy_noise=0.2, noise_clip=0.5, gamma=0.9)
+    target = v.td3_target(reward_net, actor, qf, obs, act, next_obs, torch.zeros(16), args)
+    torch.testing.assert_close(target, torch.full((16,), 3.0 + 0.9 * 4.0))

@@ -2,6 +2,7 @@
 
 import glob
 import json
+import math
 import os
 from types import SimpleNamespace
 
@@ -91,6 +92,28 @@ def test_ppo_loss_is_the_clipped_surrogate():
     torch.testing.assert_close(info["losses/policy_loss"], -norm_adv.mean(), atol=1e-6, rtol=0)
     loss.backward()
     assert all(p.grad is not None for p in agent.parameters())
+
+
+@pytest.mark.parametrize("ratio", [1.5, 0.5])
+def test_ppo_loss_clips_the_ratio_where_it_helps_the_objective_and_adds_value_and_entropy_terms(ratio):
+    torch.manual_seed(0)
+    agent = v.Agent(8, 4, (16,))
+    obs, actions = torch.randn(32, 8), torch.randint(0, 4, (32,))
+    with torch.no_grad():
+        old_logp = agent.dist(obs).log_prob(actions) - math.log(ratio)  # every ratio pi / pi_old is `ratio`
+        values, entropy = agent.value(obs), agent.dist(obs).entropy().mean()
+    adv = torch.linspace(-1.0, 1.0, 32)  # both signs, mean 0
+    ret = torch.randn(32)
+    args = SimpleNamespace(clip_coef=0.2, vf_coef=0.5, ent_coef=0.01)
+    loss, info = v.ppo_loss(agent, obs, actions, old_logp, adv, ret, args)
+    a = adv / adv.std()
+    # the pessimistic bound: the clipped ratio (1.2 or 0.8) counts where it gives the smaller objective
+    kept = torch.where(a > 0, torch.full_like(a, min(ratio, 1.2)), torch.full_like(a, max(ratio, 0.8)))
+    torch.testing.assert_close(info["losses/policy_loss"], (-a * kept).mean())
+    torch.testing.assert_close(info["losses/value_loss"], 0.5 * (values - ret).pow(2).mean())
+    torch.testing.assert_close(info["losses/entropy"], entropy)
+    expected = (-a * kept).mean() + 0.5 * 0.5 * (values - ret).pow(2).mean() - 0.01 * entropy
+    torch.testing.assert_close(loss, expected)
 
 
 # ----- end to end -----

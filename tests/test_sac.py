@@ -208,6 +208,25 @@ def test_sac_target_uses_the_learned_reward_and_stops_at_termination():
     assert not target.requires_grad
 
 
+def test_sac_target_is_r_plus_gamma_times_min_q_minus_alpha_log_pi():
+    torch.manual_seed(0)
+    actor, qf = v.Actor(OBS, ACT, (16,), -np.ones(ACT), np.ones(ACT)), v.TwinQ(OBS, ACT, (16,))
+    reward_net = v.RewardNet(OBS, ACT, (16,))
+    with torch.no_grad():  # Q'_1 = 10 and Q'_2 = 4 everywhere
+        for p in qf.parameters():
+            p.zero_()
+        qf.layers[-1].bias.copy_(torch.tensor([10.0, 4.0]).view(2, 1, 1))
+    obs, actions, next_obs = torch.randn(8, OBS), torch.rand(8, ACT) * 2 - 1, torch.randn(8, OBS)
+    args = SimpleNamespace(gamma=0.9, policy_reward="mean")
+    torch.manual_seed(3)
+    target = v.sac_target(reward_net, actor, qf, torch.tensor(0.5), obs, actions, next_obs, torch.zeros(8), args)
+    torch.manual_seed(3)
+    _, next_log_prob = actor.sample(next_obs)
+    with torch.no_grad():
+        expected = reward_net(obs, actions)[0] + 0.9 * (4.0 - 0.5 * next_log_prob)
+    torch.testing.assert_close(target, expected)
+
+
 # ----- the script and collect_experts.py --algo sac, end to end -----
 
 TINY_SAC = (
