@@ -47,10 +47,10 @@ try:
     from stable_baselines3 import PPO
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
-except ImportError as e:
-    sys.exit(
-        f"error: the baselines need imitation and stable-baselines3 ({e}); install them as the README's Baselines section says"
-    )
+
+    MISSING = None
+except ImportError as e:  # importing this file still works (its tests skip); running it says what to install
+    MISSING = e  # (annotations that name their types are strings, for the same reason)
 
 
 @dataclass
@@ -116,7 +116,7 @@ def fail(message: str):
     sys.exit(2)
 
 
-def load_transitions(path: str, env: gym.Env) -> tuple[Transitions, dict[str, np.ndarray]]:
+def load_transitions(path: str, env: gym.Env) -> "tuple[Transitions, dict[str, np.ndarray]]":
     """collect_experts.py's demonstrations (full or compact layout) as imitation's Transitions, and the raw arrays.
     `dones` are the terminations only: an episode cut by the time limit is not done (its value bootstraps)."""
     if not os.path.exists(path):
@@ -142,7 +142,7 @@ def load_transitions(path: str, env: gym.Env) -> tuple[Transitions, dict[str, np
     return transitions, data
 
 
-def make_venv(env_id: str, num_envs: int, seed: int) -> DummyVecEnv:
+def make_venv(env_id: str, num_envs: int, seed: int) -> "DummyVecEnv":
     venv = DummyVecEnv([lambda: Monitor(gym.make(env_id)) for _ in range(num_envs)])
     venv.seed(seed)
     return venv
@@ -168,7 +168,7 @@ def episode_returns(env_id: str, seeds: list[int], act) -> tuple[np.ndarray, dic
     return np.array(returns), {k: np.array(v) for k, v in steps.items()}
 
 
-def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarray]]) -> dict:
+def reward_agreement(reward_net: "RewardNet", transitions: list[dict[str, np.ndarray]]) -> dict:
     """The learned reward against the true reward over the given transitions together: Pearson and Spearman."""
     obs, actions, next_obs, true, dones = (
         np.concatenate([t[k] for t in transitions]) for k in ("obs", "actions", "next_obs", "rewards", "terminations")
@@ -184,12 +184,12 @@ def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarr
 AIRL_REWARD_HIDDEN = (32,)  # BasicShapedRewardNet's default reward_hid_sizes, given to it explicitly below
 
 
-def save_reward(path: str, reward_net: BasicShapedRewardNet, args: Args):
+def save_reward(path: str, reward_net: "BasicShapedRewardNet", args: Args):
     """AIRL's unshaped reward_test (the base net of its shaped reward), loadable with weights_only=True."""
     torch.save({"reward_net": reward_net.base.state_dict(), "args": asdict(args)}, path)
 
 
-def load_reward(path: str, venv, env_id: str) -> RewardNet:
+def load_reward(path: str, venv, env_id: str) -> "RewardNet":
     if not path or not os.path.exists(path):
         fail(f"--reward-checkpoint {path} does not exist; give the reward.pt of an airl run of this script")
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
@@ -204,6 +204,8 @@ def load_reward(path: str, venv, env_id: str) -> RewardNet:
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    if MISSING:
+        fail(f'the baselines need imitation and stable-baselines3 ({MISSING}): install them as README, "Baselines" says')
     args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
     args.exp_name = args.exp_name or args.method
     random.seed(args.seed)

@@ -38,7 +38,12 @@ TINY_BASELINE = (
 
 # ----- benchmark/baselines.py -----
 
+needs_imitation = pytest.mark.skipif(
+    baselines.MISSING is not None, reason=f"imitation is not installed (requirements-imitation.txt): {baselines.MISSING}"
+)
 
+
+@needs_imitation
 def test_transitions_are_the_demonstrations_with_terminations_as_dones(tiny_demos, tmp_path):
     env = gym.make(TINY_ENV)
     transitions, data = baselines.load_transitions(tiny_demos, env)
@@ -60,6 +65,7 @@ def summary_of(runs) -> tuple[str, dict]:
         return run_dir, json.load(f)
 
 
+@needs_imitation
 @pytest.mark.parametrize("method", ["gail", "bc"])
 def test_baseline_runs_write_the_vlbirl_summary(method, tiny_demos, tmp_path):
     runs = tmp_path / "runs"
@@ -76,6 +82,7 @@ def test_baseline_runs_write_the_vlbirl_summary(method, tiny_demos, tmp_path):
     assert len(logged[0]) == (2 if method == "gail" else 1)  # gail: at 256 and 512 steps; bc: after its one epoch
 
 
+@needs_imitation
 def test_airl_reward_transfers_to_a_fresh_learner(tiny_demos, tmp_path):
     flags = (*TINY_BASELINE, "--expert-data", tiny_demos)
     run_script("benchmark/baselines.py", "--method", "airl", *flags, "--runs-dir", str(tmp_path / "airl"))
@@ -97,6 +104,7 @@ def test_airl_reward_transfers_to_a_fresh_learner(tiny_demos, tmp_path):
     assert "--reward-checkpoint" in line and "reward.pt" in line
 
 
+@needs_imitation
 def test_baseline_bad_input(tiny_demos, tmp_path):
     line = error_line("benchmark/baselines.py", "--env-id", TINY_ENV, "--expert-data", str(tmp_path / "none.npz"))
     assert "collect_experts.py --env-id InvertedPendulum-v4" in line
