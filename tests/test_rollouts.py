@@ -61,3 +61,54 @@ def test_b_holds_the_real_last_observation_and_terminations_only(script, kind, t
     # terminated marks the step into [5] when the env terminates there; a time limit alone never does
     expected = (next_obs == 5).float() * (kind != "truncates")
     assert torch.equal(b["terminations"], expected)
+
+
+RESUME_LOOPS = {  # iterations that end on an episode's end (Countdown-both lasts 5 steps), so that a resumed run,
+    # which starts a fresh episode, sees the same envs as one that never stopped
+    "vlbirl_td3.py": ("box-", OFF_POLICY, 500),
+    "vlbirl_sac_assistive.py": ("box-", OFF_POLICY, 500),
+    "vlbirl_ppo.py": ("", ("--num-envs", "2", "--num-steps", "255", "--update-epochs", "1"), 510),
+}
+
+
+@pytest.mark.parametrize("script", list(RESUME_LOOPS))
+def test_a_resumed_run_goes_on_exactly_as_one_that_never_stopped(script, tmp_path):
+    prefix, flags, iteration = RESUME_LOOPS[script]
+    demos = countdown_demos(str(tmp_path / "demos.npz"), "both", box=bool(prefix))
+
+    def run(name: str, iterations: int, *extra: str) -> str:
+        runs = str(tmp_path / name)
+        run_script(
+            script, "--env-id", f"toy_envs:Countdown-{prefix}both-v0", "--expert-data", demos, *flags,
+            "--total-timesteps", str(iterations * iteration), "--hidden-sizes", "16", "16", "--eval-freq", str(iteration),
+            "--checkpoint-freq", str(iteration), "--eval-episodes", "1", "--final-eval-episodes", "1",
+            "--runs-dir", runs, *extra, cwd=str(tmp_path), env=TOY_ENV,
+        )  # fmt: skip
+        (run_dir,) = glob.glob(os.path.join(runs, "*"))
+        return run_dir
+
+    whole = run("whole", 3)
+    stopped = run("stopped", 2)
+    run_script(script, "--resume", stopped, "--total-timesteps", str(3 * iteration), cwd=str(tmp_path), env=TOY_ENV)
+    a, b = (torch.load(os.path.join(d, "resume.pt"), weights_only=True) for d in (whole, stopped))
+    assert b["resumed_at"] == [2 * iteration]
+    for key in a.keys() - {"wall_time_s", "resumed_at", "args", "provenance"}:  # networks, optimizers, B, RNG, counters
+        assert_same(a[key], b[key], key)
+    assert {k: v for k, v in a["args"].items() if k not in ("runs_dir", "resume")} == {
+        k: v for k, v in b["args"].items() if k not in ("runs_dir", "resume")
+    }
+
+
+def assert_same(a, b, where: str):
+    if isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where
