@@ -567,14 +567,17 @@ class TD3:
     def explore(self, obs: torch.Tensor) -> torch.Tensor:
         return with_action_noise(self.actor(obs), self.args.exploration_noise, self.actor, self.low, self.high)
 
+    @torch.no_grad()
+    def target(self, rewards, next_obs, terminations) -> torch.Tensor:
+        """Clipped double-Q target r + gamma (1 - terminated) min_i Q'_i(s', pi'(s') + clipped noise)."""
+        args, next_actions = self.args, self.actor_target(next_obs)
+        noise = (torch.randn_like(next_actions) * args.policy_noise).clamp(-args.noise_clip, args.noise_clip)
+        next_actions = (next_actions + noise * self.actor.action_scale).clamp(self.low, self.high)
+        return rewards + args.gamma * (1.0 - terminations) * self.qf_target(next_obs, next_actions).min(0).values
+
     def update(self, batch, step: int) -> dict[str, torch.Tensor]:
         args, (obs, actions, rewards, next_obs, terminations) = self.args, batch
-        with torch.no_grad():
-            noise = (torch.randn_like(actions) * args.policy_noise).clamp(-args.noise_clip, args.noise_clip)
-            next_actions = (self.actor_target(next_obs) + noise * self.actor.action_scale).clamp(self.low, self.high)
-            next_q = self.qf_target(next_obs, next_actions).min(0).values
-            target_q = rewards + args.gamma * (1.0 - terminations) * next_q
-        qf_loss = twin_q_loss(self.qf, obs, actions, target_q)
+        qf_loss = twin_q_loss(self.qf, obs, actions, self.target(rewards, next_obs, terminations))
         self.qf_optimizer.zero_grad(set_to_none=True)
         qf_loss.backward()
         self.qf_optimizer.step()
@@ -621,14 +624,17 @@ class SAC:
     def explore(self, obs: torch.Tensor) -> torch.Tensor:
         return with_action_noise(self.actor.sample(obs)[0], self.args.exploration_noise, self.actor, self.low, self.high)
 
+    @torch.no_grad()
+    def target(self, rewards, next_obs, terminations, alpha) -> torch.Tensor:
+        """Soft target r + gamma (1 - terminated) (min_i Q'_i(s', a') - alpha log pi(a'|s')), a' ~ pi(.|s')."""
+        next_actions, next_log_prob = self.actor.sample(next_obs)
+        next_v = self.qf_target(next_obs, next_actions).min(0).values - alpha * next_log_prob
+        return rewards + self.args.gamma * (1.0 - terminations) * next_v
+
     def update(self, batch, step: int) -> dict[str, torch.Tensor]:
         args, (obs, actions, rewards, next_obs, terminations) = self.args, batch
         alpha = self.temperature.log_alpha.detach().exp()
-        with torch.no_grad():
-            next_actions, next_log_prob = self.actor.sample(next_obs)
-            next_v = self.qf_target(next_obs, next_actions).min(0).values - alpha * next_log_prob
-            target_q = rewards + args.gamma * (1.0 - terminations) * next_v
-        qf_loss = twin_q_loss(self.qf, obs, actions, target_q)
+        qf_loss = twin_q_loss(self.qf, obs, actions, self.target(rewards, next_obs, terminations, alpha))
         self.qf_optimizer.zero_grad(set_to_none=True)
         qf_loss.backward()
         self.qf_optimizer.step()
@@ -720,6 +726,22 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
     print(f"trained steps {start_step}-{args.total_timesteps} at SPS {sps:.0f}", flush=True)
     env.close()
     return best_path
+
+
+def actor_critic_loss(agent: "ActorCritic", obs, actions, old_logp, advantages, returns, args: Args):
+    """One minibatch's loss, and its policy, value and entropy terms. PPO: the clipped surrogate on normalized
+    advantages; A2C: the plain policy gradient -A log pi(a|s). Both: + vf_coef * value MSE / 2 - ent_coef * entropy."""
+    dist = agent.dist(obs)
+    logp = dist.log_prob(actions) if agent.discrete else dist.log_prob(actions).sum(-1)
+    entropy = (dist.entropy() if agent.discrete else dist.entropy().sum(-1)).mean()
+    if args.algo == "a2c":
+        pg_loss = -(advantages * logp).mean()
+    else:
+        adv = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        ratio = (logp - old_logp).exp()
+        pg_loss = torch.max(-adv * ratio, -adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
+    v_loss = 0.5 * (agent.value(obs) - returns).pow(2).mean()
+    return pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy, pg_loss, v_loss, entropy
 
 
 def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
@@ -822,25 +844,16 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
             perm = torch.randperm(batch, device=device)
             for start in range(0, batch, mb_size):
                 mb = perm[start : start + mb_size]
-                dist = agent.dist(b_obs[mb])
-                logp = dist.log_prob(b_act[mb]) if discrete else dist.log_prob(b_act[mb]).sum(-1)
-                entropy = dist.entropy() if discrete else dist.entropy().sum(-1)
-                mb_adv = b_adv[mb]
-                if a2c:
-                    pg_loss = -(mb_adv * logp).mean()
-                else:
-                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
-                    ratio = (logp - b_logp[mb]).exp()
-                    pg_loss = torch.max(-mb_adv * ratio, -mb_adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
-                v_loss = 0.5 * (agent.value(b_obs[mb]) - b_ret[mb]).pow(2).mean()
-                loss = pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy.mean()
+                loss, pg_loss, v_loss, entropy = actor_critic_loss(
+                    agent, b_obs[mb], b_act[mb], b_logp[mb], b_adv[mb], b_ret[mb], args
+                )
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
                 optimizer.step()
         writer.add_scalar("losses/policy_loss", pg_loss.item(), global_step)
         writer.add_scalar("losses/value_loss", v_loss.item(), global_step)
-        writer.add_scalar("losses/entropy", entropy.mean().item(), global_step)
+        writer.add_scalar("losses/entropy", entropy.item(), global_step)
 
         if global_step >= next_log:
             next_log = global_step + args.log_freq

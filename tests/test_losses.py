@@ -296,3 +296,16 @@ def test_td3_target_takes_the_smaller_of_the_two_target_critics():
     args = SimpleNamespace(policy_reward="mean", policy_noise=0.2, noise_clip=0.5, gamma=0.9)
     target = v.td3_target(reward_net, actor, qf, obs, act, next_obs, torch.zeros(16), args)
     torch.testing.assert_close(target, torch.full((16,), 3.0 + 0.9 * 4.0))
+
+
+def test_the_kl_term_alone_trains_mu_and_sigma_through_the_reparameterised_sample():
+    """Without the variance and mean penalties, the gradient of Eq. (objective) must still reach both heads of R_phi:
+    a sample that were detached from mu and sigma would leave them without any."""
+    classifier, reward_net, _, _ = nets()
+    obs, act, next_obs = batch(64)
+    p_logits = classifier(obs, act).detach()
+    v_s, v_next = torch.randn(64), torch.randn(64)
+    loss, _ = v.reward_loss(reward_net, obs, act, p_logits, v_s, v_next, torch.zeros(64), 0.99, 0.0, "advantage", 0.0)
+    loss.backward()
+    mu_row, log_sigma_row = reward_net.head.weight.grad
+    assert mu_row.abs().sum() > 0 and log_sigma_row.abs().sum() > 0
