@@ -63,6 +63,35 @@ def test_b_holds_the_real_last_observation_and_terminations_only(script, kind, t
     assert torch.equal(b["terminations"], expected)
 
 
+def test_ppo_b_in_a_vector_env_where_only_some_envs_end(tmp_path):
+    """Three envs whose episodes end at different steps: each row's s' is that env's own next observation (its real
+    last one where its episode ended, while the others go on), and terminated marks exactly the ends."""
+    t = np.tile(np.arange(4), 2)
+    demos = str(tmp_path / "demos.npz")
+    np.savez(
+        demos, obs=np.stack([t, np.full_like(t, 4)], 1).astype(np.float32),
+        next_obs=np.stack([t + 1, np.full_like(t, 4)], 1).astype(np.float32), actions=np.zeros(8, np.int64),
+        rewards=np.ones(8, np.float32), terminations=t == 3, truncations=np.zeros(8, bool),
+        episode_returns=np.full(2, 4.0), episode_lengths=np.full(2, 4), episode_seeds=np.arange(2) + 10_000,
+    )  # fmt: skip
+    run_script(
+        "vlbirl_ppo.py", "--env-id", "toy_envs:Countdown-uneven-v0", "--expert-data", demos, "--num-envs", "3",
+        "--num-steps", "100", "--update-epochs", "1", "--total-timesteps", "600", "--hidden-sizes", "16", "16",
+        "--eval-freq", "600", "--eval-episodes", "1", "--final-eval-episodes", "1", "--runs-dir", str(tmp_path / "runs"),
+        cwd=str(tmp_path), env=TOY_ENV,
+    )  # fmt: skip
+    (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
+    b = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["buffer"]
+    obs, next_obs = b["obs"], b["next_obs"]
+    assert len(obs) == 600 and set(obs[:, 1].tolist()) == {3.0, 4.0, 5.0, 6.0}
+    torch.testing.assert_close(next_obs[:, 0], obs[:, 0] + 1)
+    torch.testing.assert_close(next_obs[:, 1], obs[:, 1])
+    assert torch.equal(b["terminations"], (next_obs[:, 0] == obs[:, 1]).float())
+    # the envs' episodes end at different steps: some steps end an episode in one env but not in the others
+    ends = b["terminations"].view(200, 3)
+    assert ((ends.sum(1) > 0) & (ends.sum(1) < 3)).any()
+
+
 RESUME_LOOPS = {  # iterations that end on an episode's end (Countdown-both lasts 5 steps), so that a resumed run,
     # which starts a fresh episode, sees the same envs as one that never stopped
     "vlbirl_td3.py": ("box-", OFF_POLICY, 500),

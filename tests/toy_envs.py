@@ -7,6 +7,7 @@ steps (if given) and is truncated by the time limit. Registered so that each way
 - Countdown-truncates-v0: never terminates, time limit 5;
 - Countdown-both-v0: terminates at step 5 and the time limit is 5: terminated and truncated on the same step.
 Discrete actions (2) for PPO and A2C; the -box- variants have a one-dimensional Box action for TD3 and SAC.
+Countdown-uneven-v0 (below) has episodes of different lengths, for vector envs.
 """
 
 import gymnasium as gym
@@ -29,6 +30,27 @@ class Countdown(gym.Env):
         terminated = self.terminate_at is not None and self.t >= self.terminate_at
         return np.array([float(self.t)], np.float32), 1.0, terminated, False, {}
 
+
+class UnevenCountdown(Countdown):
+    """Countdown whose episodes last L ~ U{3..6} steps, drawn at each reset: in a vector env, some envs end while the
+    others go on. The observation [t, L] tells where the episode is and where it ends."""
+
+    def __init__(self, render_mode: str | None = None):
+        super().__init__(render_mode=render_mode)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.terminate_at = int(self.np_random.integers(3, 7))
+        return np.array([0.0, self.terminate_at], np.float32), {}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        return np.array([obs[0], self.terminate_at], np.float32), reward, terminated, truncated, info
+
+
+if "Countdown-uneven-v0" not in gym.registry:
+    gym.register("Countdown-uneven-v0", UnevenCountdown, max_episode_steps=50)
 
 for kind, terminate_at, limit in (("terminates", 5, 50), ("truncates", None, 5), ("both", 5, 5)):
     for box in (False, True):
