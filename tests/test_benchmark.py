@@ -236,3 +236,58 @@ def test_rank_experts_says_when_every_checkpoint_is_skipped(tiny_demos):
 
 def test_rank_experts_without_checkpoints_says_what_to_pass():
     assert "no checkpoints given" in error_line("benchmark/rank_experts.py")
+
+
+# ----- one protocol for the baselines and the VLB-IRL scripts -----
+
+TOY_ENV = {"PYTHONPATH": os.path.join(ROOT, "tests")}
+
+
+def seed_echo_demos(path: str) -> str:
+    """Three one-step demonstration episodes of toy_envs' SeedEcho, from reset seeds 10000-10002."""
+    np.savez(
+        path, obs=np.zeros((3, 1), np.float32), next_obs=np.zeros((3, 1), np.float32), actions=np.zeros((3, 1), np.float32),
+        rewards=np.ones(3, np.float32), terminations=np.ones(3, bool), truncations=np.zeros(3, bool),
+        episode_returns=np.ones(3), episode_lengths=np.ones(3, np.int64), episode_seeds=np.arange(3) + 10_000,
+    )  # fmt: skip
+    return path
+
+
+@needs_imitation
+def test_baselines_and_the_learners_evaluate_on_the_same_starts(tmp_path):
+    """SeedEcho's return is a number drawn from the reset seed, whatever the policy does: equal returns mean equal seeds.
+    Both sides: periodic evaluations on the demonstrations' first seeds, the final one on all of them, then fresh ones."""
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    import toy_envs  # noqa: F401  (registers SeedEcho-v0)
+
+    demos = seed_echo_demos(str(tmp_path / "demos.npz"))
+    common = ("--env-id", "toy_envs:SeedEcho-v0", "--expert-data", demos, "--eval-episodes", "2", "--final-eval-episodes", "5")
+    run_script(
+        "vlbirl_td3.py", *common, "--total-timesteps", "200", "--learning-starts", "100", "--rollout-steps", "100",
+        "--gradient-steps", "2", "--eval-freq", "100", "--hidden-sizes", "8", "8", "--runs-dir", str(tmp_path / "td3"),
+        cwd=str(tmp_path), env=TOY_ENV,
+    )  # fmt: skip
+    run_script(
+        "benchmark/baselines.py", "--method", "bc", *common, "--bc-epochs", "1", "--bc-batch-size", "2",
+        "--runs-dir", str(tmp_path / "bc"), cwd=str(tmp_path), env=TOY_ENV,
+    )  # fmt: skip
+    env = gym.make("toy_envs:SeedEcho-v0")
+    echo = {seed: float(env.reset(seed=seed)[0][0]) for seed in range(10_000, 10_005)}
+    for name in ("td3", "bc"):
+        _, summary = summary_of(tmp_path / name)
+        assert summary["eval_return_mean"] == pytest.approx(np.mean([echo[s] for s in range(10_000, 10_005)])), name
+        assert summary["random_return_mean"] == pytest.approx(summary["eval_return_mean"]), name
+        assert summary["best_eval_return"] == pytest.approx(np.mean([echo[10_000], echo[10_001]])), name
+
+
+@needs_imitation
+def test_baseline_dones_are_the_terminations_of_demos_that_also_have_truncations(tmp_path):
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    import test_rollouts
+
+    for kind in ("truncates", "both"):
+        path = test_rollouts.countdown_demos(str(tmp_path / f"{kind}.npz"), kind, box=False)
+        transitions, data = baselines.load_transitions(path, gym.make(f"toy_envs:Countdown-{kind}-v0"))
+        assert data["truncations"].sum() == 2
+        np.testing.assert_array_equal(transitions.dones, data["terminations"])
+        assert transitions.dones.sum() == (2 if kind == "both" else 0)

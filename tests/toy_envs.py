@@ -49,6 +49,26 @@ class UnevenCountdown(Countdown):
         return np.array([obs[0], self.terminate_at], np.float32), reward, terminated, truncated, info
 
 
+class SeedEcho(gym.Env):
+    """One-step episodes whose reward is a number drawn from the reset seed, whatever the action: the return of an
+    evaluation tells which reset seeds it used."""
+
+    def __init__(self, render_mode: str | None = None):
+        self.render_mode, self.value = render_mode, 0.0
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.value = float(self.np_random.uniform())
+        return np.array([self.value], np.float32), {}
+
+    def step(self, action):
+        return np.array([self.value], np.float32), self.value, True, False, {}
+
+
+if "SeedEcho-v0" not in gym.registry:
+    gym.register("SeedEcho-v0", SeedEcho, max_episode_steps=10)
 if "Countdown-uneven-v0" not in gym.registry:
     gym.register("Countdown-uneven-v0", UnevenCountdown, max_episode_steps=50)
 
