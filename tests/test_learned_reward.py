@@ -80,7 +80,10 @@ def test_reward_transfer_trains_a_fresh_learner_on_the_frozen_reward(learner, re
     # the agreement covers the demonstrations, the random-action episodes and the final evaluation's episodes
     assert source["reward_transitions"] > demo_rows + 2
     for key in ("reward_pearson", "reward_spearman"):
-        assert np.isnan(source[key]) or -1.0 <= source[key] <= 1.0
+        if learner == "td3":  # InvertedPendulum's true reward is 1 at every step: no correlation is defined
+            assert np.isnan(source[key]), key
+        else:  # LunarLander's and Reacher's vary: a correlation, of some sign
+            assert np.isfinite(source[key]) and -1.0 <= source[key] <= 1.0, key
 
     source_reward = torch.load(os.path.join(source_dir, "best.pt"), weights_only=True)["reward_net"]
     ckpt = os.path.join(source_dir, "best.pt")

@@ -199,7 +199,22 @@ def test_vlbirl_td3_end_to_end(tiny_demos, tmp_path):
     ):
         assert key in summary, key
     assert summary["final_eval_episodes"] == 5 and summary["ile_episodes"] == 3
-    expert, rand = summary["expert_return_mean"], summary["random_return_mean"]
+    # the score's two ends, computed here independently: the demonstrations' mean return, and uniformly random actions
+    # from the final evaluation's starts (the 3 demonstration seeds, then fresh ones), the action space seeded by each
+    with np.load(tiny_demos, allow_pickle=False) as f:
+        expert, seeds = float(f["episode_returns"].mean()), [int(x) for x in f["episode_seeds"]]
+    seeds += [max(seeds) + 1, max(seeds) + 2]
+    env, random_returns = gym.make(TINY_ENV), []
+    for seed in seeds:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        done, ret = False, 0.0
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            ret, done = ret + float(reward), terminated or truncated
+        random_returns.append(ret)
+    rand = float(np.mean(random_returns))
+    assert summary["expert_return_mean"] == pytest.approx(expert) and summary["random_return_mean"] == pytest.approx(rand)
     assert summary["normalized_score"] == pytest.approx((summary["eval_return_mean"] - rand) / (expert - rand))
     logged = scalars(run_dir)
     for tag in (
@@ -229,7 +244,15 @@ def test_vlbirl_td3_other_readings_run(tiny_demos, tmp_path):
     flags = ("--optimality", "reward", "--policy-reward", "sample", "--save-model", "--ignore-terminations")
     _, summary = irl_run(tmp_path, tiny_demos, *flags)
     assert summary["args"]["optimality"] == "reward" and summary["args"]["policy_reward"] == "sample"
-    assert summary["args"]["ignore_terminations"] is True
+
+
+def test_ignore_terminations_stores_no_termination_in_b(tiny_demos, tmp_path):
+    """InvertedPendulum's pole falls often in 600 mostly random steps: B marks those steps terminated, unless
+    --ignore-terminations, which bootstraps through them (so stores none)."""
+    for name, flags in (("paper", ()), ("ignore", ("--ignore-terminations",))):
+        run_dir, _ = irl_run(tmp_path / name, tiny_demos, *flags)
+        b = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["buffer"]
+        assert (b["terminations"].sum() > 0) == (name == "paper"), name
 
 
 def test_same_seed_same_results(tiny_demos, tmp_path):
