@@ -141,3 +141,22 @@ def assert_same(a, b, where: str):
             assert_same(x, y, f"{where}[{i}]")
     else:
         assert a == b, where
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_collect_experts_replay_holds_the_real_last_observation_and_terminations_only(algo, kind, tmp_path):
+    runs = tmp_path / "runs"
+    run_script(
+        "collect_experts.py", "--env-id", f"toy_envs:Countdown-box-{kind}-v0", "--algo", algo, "--total-timesteps", "300",
+        "--learning-starts", "200", "--hidden-sizes", "16", "16", "--eval-freq", "300", "--eval-episodes", "1",
+        "--num-episodes", "1", "--output", str(tmp_path / "demos.npz"), "--runs-dir", str(runs), cwd=str(tmp_path),
+        env=TOY_ENV,
+    )  # fmt: skip
+    (run_dir,) = glob.glob(str(runs / "*"))
+    b = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["buffer"]
+    obs, next_obs = b["obs"][:, 0], b["next_obs"][:, 0]
+    assert len(obs) == 300
+    torch.testing.assert_close(next_obs, obs + 1)
+    assert torch.equal(b["rewards"], torch.ones(300))
+    assert torch.equal(b["terminations"], (next_obs == 5).float() * (kind != "truncates"))
