@@ -205,7 +205,8 @@ if __name__ == "__main__":
                 for name, (env_id, steps, hidden, tag, count) in learners.items():
                     if count:
                         step_times[name].append(env_and_act_time(name, env_id, hidden))
-                    for j, (variant, (cmd, cwd)) in enumerate(variants(name, env_id, steps, args.learning_starts, ref_dir).items()):
+                    runs_of = variants(name, env_id, steps, args.learning_starts, ref_dir)
+                    for j, (variant, (cmd, cwd)) in enumerate(runs_of.items()):
                         runs = os.path.join(tmp, f"runs-{name}-{i}-{j}")  # one run folder each
                         out = ["--output", runs + "-demos.npz"] if variant == "plain" else []  # never experts/
                         run([*cmd, "--runs-dir", runs, *out], cwd)
