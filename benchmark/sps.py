@@ -124,14 +124,21 @@ def matmul_peak(shapes=((256, 400, 300), (256, 300, 400), (256, 512, 512))) -> f
     return best
 
 
+def update_inputs(script, obs_dim: int, act_dim: int, hidden: tuple[int, ...], irl_hidden: tuple[int, ...], batch: int):
+    """A script's actor, twin critics and reward net at the given sizes, and one minibatch (s, a, s', terminated)."""
+    low, high = -np.ones(act_dim), np.ones(act_dim)
+    nets = script.Actor(obs_dim, act_dim, hidden, low, high), script.TwinQ(obs_dim, act_dim, hidden)
+    nets += (script.RewardNet(obs_dim, act_dim, irl_hidden),)
+    minibatch = torch.randn(batch, obs_dim), torch.rand(batch, act_dim), torch.randn(batch, obs_dim), torch.zeros(batch)
+    return nets, minibatch
+
+
 def td3_update_flops(obs_dim: int, act_dim: int, hidden: tuple[int, ...], batch: int = 256) -> float:
     """FLOPs of one TD3 step of vlbirl_td3.py's loop, per env step: one critic update and half an actor update."""
-    low, high = -np.ones(act_dim), np.ones(act_dim)
-    actor, qf = td3_script.Actor(obs_dim, act_dim, hidden, low, high), td3_script.TwinQ(obs_dim, act_dim, hidden)
-    reward_net = td3_script.RewardNet(obs_dim, act_dim, (32, 32))
+    (actor, qf, reward_net), (obs, actions, next_obs, dones) = update_inputs(
+        td3_script, obs_dim, act_dim, hidden, (32, 32), batch
+    )
     args = td3_script.Args(gamma=0.99)
-    obs, next_obs, actions = torch.randn(batch, obs_dim), torch.randn(batch, obs_dim), torch.rand(batch, act_dim)
-    dones = torch.zeros(batch)
     with FlopCounterMode(display=False) as critic:
         targets = copy.deepcopy(actor), copy.deepcopy(qf)
         target = td3_script.td3_target(reward_net, *targets, obs, actions, next_obs, dones, args)
@@ -143,12 +150,10 @@ def td3_update_flops(obs_dim: int, act_dim: int, hidden: tuple[int, ...], batch:
 
 def sac_update_flops(obs_dim: int, act_dim: int, hidden: tuple[int, ...], batch: int = 256) -> float:
     """FLOPs of one SAC step of vlbirl_sac_assistive.py's loop: critic, actor and temperature updates."""
-    low, high = -np.ones(act_dim), np.ones(act_dim)
-    actor, qf = sac_script.Actor(obs_dim, act_dim, hidden, low, high), sac_script.TwinQ(obs_dim, act_dim, hidden)
-    reward_net = sac_script.RewardNet(obs_dim, act_dim, (64, 64))
-    args = sac_script.Args(gamma=0.97)
-    obs, next_obs, actions = torch.randn(batch, obs_dim), torch.randn(batch, obs_dim), torch.rand(batch, act_dim)
-    dones, alpha = torch.zeros(batch), torch.tensor(0.2)
+    (actor, qf, reward_net), (obs, actions, next_obs, dones) = update_inputs(
+        sac_script, obs_dim, act_dim, hidden, (64, 64), batch
+    )
+    args, alpha = sac_script.Args(gamma=0.97), torch.tensor(0.2)
     log_alpha = torch.tensor(0.0, requires_grad=True)
     with FlopCounterMode(display=False) as counter:
         target = sac_script.sac_target(reward_net, actor, copy.deepcopy(qf), alpha, obs, actions, next_obs, dones, args)

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -80,3 +81,19 @@ def tiny_sac_demos(tmp_path_factory) -> str:
         *("--algo", "sac", "--total-timesteps", "600", "--learning-starts", "300", "--num-episodes", "3"),
         *("--eval-freq", "300", "--checkpoint-freq", "300", "--log-freq", "300", "--hidden-sizes", "32", "32"),
     )
+
+
+def assert_same(a, b, where: str = ""):
+    """Nested state (tensors, numbers, lists, dicts) equal, exactly; `where` names the first difference."""
+    if isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}[{i}]")
+    else:
+        assert a == b, where

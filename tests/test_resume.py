@@ -11,7 +11,7 @@ import time
 
 import pytest
 import torch
-from conftest import ROOT, error_line, run_script
+from conftest import ROOT, assert_same, error_line, run_script
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 # One iteration is ITERATION env steps in each script; a checkpoint after each.
@@ -51,22 +51,6 @@ def the_run(runs: str) -> str:
 
 def load(path: str) -> dict:
     return torch.load(path, map_location="cpu", weights_only=True)
-
-
-def assert_same(a, b, where: str = ""):
-    """Nested state dicts (tensors, numbers, lists, dicts) equal, exactly."""
-    if isinstance(a, torch.Tensor):
-        assert torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys(), where
-        for k in a:
-            assert_same(a[k], b[k], f"{where}.{k}")
-    elif isinstance(a, (list, tuple)):
-        assert len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_same(x, y, f"{where}[{i}]")
-    else:
-        assert a == b, where
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, run_script
+from conftest import ROOT, assert_same, run_script
 
 TOY_ENV = {"PYTHONPATH": os.path.join(ROOT, "tests")}
 KINDS = ["terminates", "truncates", "both"]
@@ -126,21 +126,6 @@ def test_a_resumed_run_goes_on_exactly_as_one_that_never_stopped(script, tmp_pat
     assert {k: v for k, v in a["args"].items() if k not in ("runs_dir", "resume")} == {
         k: v for k, v in b["args"].items() if k not in ("runs_dir", "resume")
     }
-
-
-def assert_same(a, b, where: str):
-    if isinstance(a, torch.Tensor):
-        assert torch.equal(a, b), where
-    elif isinstance(a, dict):
-        assert a.keys() == b.keys(), where
-        for k in a:
-            assert_same(a[k], b[k], f"{where}.{k}")
-    elif isinstance(a, (list, tuple)):
-        assert len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_same(x, y, f"{where}[{i}]")
-    else:
-        assert a == b, where
 
 
 @pytest.mark.parametrize("kind", KINDS)
