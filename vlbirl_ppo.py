@@ -25,6 +25,7 @@ import random
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Literal
 
@@ -69,6 +70,8 @@ class Args:
     """continue a stopped run from its folder's resume.pt, to the same or a larger --total-timesteps"""
     checkpoint_freq: int = 20_000
     """write resume.pt (everything --resume needs) every this many env steps, and at the end"""
+    progress_freq: float = 10.0
+    """seconds between progress lines (step, SPS, ETA, last returns) when stdout is a terminal; 0 for none"""
 
     # VLB-IRL (ALGORITHM.md; Appendix tables for the reward and classifier networks)
     optimality: Literal["advantage", "reward"] = "advantage"
@@ -584,6 +587,28 @@ def new_run_dir(args: Args) -> tuple[str, str]:
     return run_name, path
 
 
+class Progress:
+    """A line on the terminal at most every `every` seconds (step, SPS, ETA, last episode's return, last evaluation),
+    so that a run is seen alive from its first seconds; silent where stdout is not a terminal (tests, nohup, logs)."""
+
+    def __init__(self, total: int, step: int, every: float):
+        self.total, self.start_step, self.every, self.enabled = total, step, every, sys.stdout.isatty() and every > 0
+        self.start = self.last = time.time()
+        self.episode_return = self.eval_return = math.nan
+
+    def __call__(self, step: int):
+        now = time.time()
+        if not self.enabled or now - self.last < self.every:
+            return
+        self.last, sps = now, (step - self.start_step) / (now - self.start)
+        eta = f"{(self.total - step) / sps / 60:.1f} min" if sps > 0 else "-"
+        print(
+            f"step {step:>8d}/{self.total}  SPS {sps:5.0f}  ETA {eta}  last episode {self.episode_return:.2f}  "
+            f"last eval {self.eval_return:.2f}",
+            flush=True,
+        )
+
+
 def fail(message: str):
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
@@ -643,7 +668,7 @@ def set_rng_state(state: dict, action_space: gym.Space):
 
 
 # flags that --resume may change; every other flag is the run's own
-RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "save_model", "torch_threads", "cuda")
+RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "save_model", "progress_freq", "torch_threads", "cuda")
 
 
 def resumed_args(cli: Args) -> tuple[Args, dict]:
@@ -665,6 +690,7 @@ def resumed_args(cli: Args) -> tuple[Args, dict]:
 
 
 if __name__ == "__main__":
+    warnings.filterwarnings("ignore", message=".*is out of date.*")  # gymnasium's per-env-made v4 warning: see the note
     args = tyro.cli(Args)
     args, resume = resumed_args(args) if args.resume else (args, None)
     args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
@@ -784,6 +810,7 @@ if __name__ == "__main__":
 
     obs = torch.as_tensor(envs.reset(seed=args.seed + global_step)[0], dtype=torch.float32, device=device)
     start_time = time.time() - wall_time_before
+    progress = Progress(args.total_timesteps, global_step, args.progress_freq)
     while global_step + batch_size <= args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi ...
         for t in range(args.num_steps):
@@ -803,8 +830,10 @@ if __name__ == "__main__":
             rollout["truncations"][t] = torch.as_tensor(truncated | (terminated & args.ignore_terminations), device=device)
             obs = torch.as_tensor(next_obs, dtype=torch.float32, device=device)
             global_step += args.num_envs
+            progress(global_step)
             for i in np.flatnonzero(info.get("_episode", [])):
                 writer.add_scalar("charts/episodic_return", float(info["episode"]["r"][i]), global_step)
+                progress.episode_return = float(info["episode"]["r"][i])
                 writer.add_scalar("charts/episodic_length", int(info["episode"]["l"][i]), global_step)
         rollout["actions_onehot"] = one_hot(rollout["actions"], n_actions)
         flat = {
@@ -854,6 +883,7 @@ if __name__ == "__main__":
                 optimizer.step()
 
         # once an iteration: the last updates' figures
+        progress(global_step)
         metrics = {k: float(v) for k, v in {**irl_info, **ppo_info}.items() if k != "learner_mu"}
         metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
         metrics["charts/SPS"] = global_step / (time.time() - start_time)
@@ -864,6 +894,7 @@ if __name__ == "__main__":
             next_eval += args.eval_freq
             eval_returns, _ = evaluate(agent, args.env_id, eval_seeds, device)
             writer.add_scalar("eval/return_mean", eval_returns.mean(), global_step)
+            progress.eval_return = float(eval_returns.mean())
             writer.add_scalar("eval/return_std", eval_returns.std(), global_step)
             writer.add_scalar("eval/ile", ile(eval_returns), global_step)
             accuracy = (

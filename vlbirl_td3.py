@@ -24,6 +24,7 @@ import random
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Literal
 
@@ -68,6 +69,8 @@ class Args:
     """continue a stopped run from its folder's resume.pt, to the same or a larger --total-timesteps"""
     checkpoint_freq: int = 20_000
     """write resume.pt (everything --resume needs) every this many env steps, and at the end"""
+    progress_freq: float = 10.0
+    """seconds between progress lines (step, SPS, ETA, last returns) when stdout is a terminal; 0 for none"""
 
     # VLB-IRL (ALGORITHM.md; Appendix tables for the reward and classifier networks)
     optimality: Literal["advantage", "reward"] = "advantage"
@@ -592,6 +595,28 @@ def new_run_dir(args: Args) -> tuple[str, str]:
     return run_name, path
 
 
+class Progress:
+    """A line on the terminal at most every `every` seconds (step, SPS, ETA, last episode's return, last evaluation),
+    so that a run is seen alive from its first seconds; silent where stdout is not a terminal (tests, nohup, logs)."""
+
+    def __init__(self, total: int, step: int, every: float):
+        self.total, self.start_step, self.every, self.enabled = total, step, every, sys.stdout.isatty() and every > 0
+        self.start = self.last = time.time()
+        self.episode_return = self.eval_return = math.nan
+
+    def __call__(self, step: int):
+        now = time.time()
+        if not self.enabled or now - self.last < self.every:
+            return
+        self.last, sps = now, (step - self.start_step) / (now - self.start)
+        eta = f"{(self.total - step) / sps / 60:.1f} min" if sps > 0 else "-"
+        print(
+            f"step {step:>8d}/{self.total}  SPS {sps:5.0f}  ETA {eta}  last episode {self.episode_return:.2f}  "
+            f"last eval {self.eval_return:.2f}",
+            flush=True,
+        )
+
+
 def fail(message: str):
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
@@ -651,7 +676,7 @@ def set_rng_state(state: dict, action_space: gym.Space):
 
 
 # flags that --resume may change; every other flag is the run's own
-RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "save_model", "torch_threads", "cuda")
+RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "save_model", "progress_freq", "torch_threads", "cuda")
 
 
 def resumed_args(cli: Args) -> tuple[Args, dict]:
@@ -673,6 +698,7 @@ def resumed_args(cli: Args) -> tuple[Args, dict]:
 
 
 if __name__ == "__main__":
+    warnings.filterwarnings("ignore", message=".*is out of date.*")  # gymnasium's per-env-made v4 warning: see the note
     args = tyro.cli(Args)
     args, resume = resumed_args(args) if args.resume else (resolve_defaults(args), None)
     if not 0 <= args.learning_starts < args.total_timesteps:
@@ -692,6 +718,8 @@ if __name__ == "__main__":
         fail(f"cannot make --env-id {args.env_id}: {e}")
     if not isinstance(env.action_space, gym.spaces.Box):
         fail(f"{args.env_id} has a {type(env.action_space).__name__} action space; TD3 needs a Box: use vlbirl_ppo.py")
+    if args.env_id.endswith("-v4") and "mujoco" in str(env.spec.entry_point):
+        print(f"note: {args.env_id}, not the newer -v5: gymnasium's v4 MuJoCo envs are the closest to the paper's v3")
     try:
         demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
     except DemoError as e:
@@ -798,6 +826,7 @@ if __name__ == "__main__":
 
     obs, _ = env.reset(seed=args.seed + global_step)
     start_time = time.time() - wall_time_before
+    progress = Progress(args.total_timesteps, global_step, args.progress_freq)
     while global_step < args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi (plus exploration noise) into B
         for _ in range(min(args.rollout_steps, args.total_timesteps - global_step)):
@@ -813,8 +842,10 @@ if __name__ == "__main__":
             rb.add(obs, action, float(true_reward), next_obs, terminated and not args.ignore_terminations)
             obs = next_obs
             global_step += 1
+            progress(global_step)
             if terminated or truncated:
                 writer.add_scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
+                progress.episode_return = float(info["episode"]["r"])
                 writer.add_scalar("charts/episodic_length", int(info["episode"]["l"]), global_step)
                 obs, _ = env.reset()
         if global_step < args.learning_starts:
@@ -859,6 +890,7 @@ if __name__ == "__main__":
                     torch._foreach_lerp_(targets, online, args.tau)
 
         # once an iteration: the last updates' figures
+        progress(global_step)
         metrics = {k: float(v) for k, v in irl_info.items() if k != "learner_mu"}
         metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
         metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
@@ -870,6 +902,7 @@ if __name__ == "__main__":
             next_eval += args.eval_freq
             returns, _ = evaluate(actor, args.env_id, eval_seeds, device)
             writer.add_scalar("eval/return_mean", returns.mean(), global_step)
+            progress.eval_return = float(returns.mean())
             writer.add_scalar("eval/return_std", returns.std(), global_step)
             writer.add_scalar("eval/ile", ile(returns), global_step)
             accuracy = (

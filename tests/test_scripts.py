@@ -328,3 +328,34 @@ def test_collect_actor_critic_runs_through_every_way_an_episode_ends(algo, kind,
         terminations, truncations = f["terminations"], f["truncations"]
     assert len(terminations) == 10 and terminations[[4, 9]].all() == (kind != "truncates")
     assert truncations[[4, 9]].all() == (kind != "terminates")
+
+
+def test_progress_lines_go_to_a_terminal_and_nowhere_else(tiny_demos, tmp_path):
+    import pty
+    import re
+    import subprocess
+    import sys
+
+    flags = [*TINY_IRL, "--expert-data", tiny_demos, "--progress-freq", "0.001"]
+    terminal, child = pty.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, os.path.join(ROOT, "vlbirl_td3.py"), *flags, "--runs-dir", str(tmp_path / "tty")],
+        stdout=child, stderr=subprocess.DEVNULL, cwd=str(tmp_path),
+    )  # fmt: skip
+    os.close(child)
+    out = b""
+    while True:
+        try:
+            chunk = os.read(terminal, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        out += chunk
+    assert proc.wait() == 0
+    text = out.decode()
+    assert re.search(r"step +\d+/600 +SPS +\d+ +ETA ", text) and "note: InvertedPendulum-v4, not the newer -v5" in text
+    # through a pipe, with every warning shown: no progress lines, and gymnasium's v4 warning not once per env made
+    warnings_on = {"PYTHONWARNINGS": "default"}
+    piped = run_script("vlbirl_td3.py", *flags, "--runs-dir", str(tmp_path / "pipe"), cwd=str(tmp_path), env=warnings_on)
+    assert "/600" not in piped.stdout and "out of date" not in piped.stderr
