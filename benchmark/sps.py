@@ -185,6 +185,9 @@ def env_and_act_time(learner: str, env_id: str, hidden: tuple[int, ...], steps: 
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    for flag, steps in (("--td3-steps", args.td3_steps), ("--sac-steps", args.sac_steps)):
+        if steps % 1000 or args.learning_starts % 1000:  # a shorter last iteration would still take 1000 updates
+            sys.exit(f"error: {flag} {steps} and --learning-starts {args.learning_starts} must be multiples of 1000")
     warnings.filterwarnings("ignore", category=DeprecationWarning)  # gymnasium's "v4 is out of date"
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
