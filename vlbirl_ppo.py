@@ -14,6 +14,7 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
   termination bias of a learned reward; the README ("Reward drift and termination bias") says why and what they do.
 
     python vlbirl_ppo.py --env-id LunarLander-v3
+    python vlbirl_ppo.py --resume runs/LunarLander-v3__vlbirl_ppo__1__1797400000   # go on after a stop
 """
 
 import copy

@@ -17,6 +17,7 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
 
     python vlbirl_sac_assistive.py --env-id FeedingSawyer-v1
     python vlbirl_sac_assistive.py --env-id Reacher-v4
+    python vlbirl_sac_assistive.py --resume runs/Reacher-v4__vlbirl_sac__1__1797400000   # go on after a stop
 """
 
 import copy

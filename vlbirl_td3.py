@@ -13,6 +13,7 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
   termination bias of a learned reward; the README ("Reward drift and termination bias") says why and what they do.
 
     python vlbirl_td3.py --env-id Hopper-v4
+    python vlbirl_td3.py --resume runs/Hopper-v4__vlbirl_td3__1__1797400000   # go on after a stop
 """
 
 import copy
