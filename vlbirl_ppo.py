@@ -754,6 +754,7 @@ if __name__ == "__main__":
     reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
     nets = dict(agent=agent, classifier=classifier, reward_net=reward_net)
     optimizers = dict(optimizer=optimizer, classifier_optimizer=classifier_optimizer, reward_optimizer=reward_optimizer)
+    resumable = {**nets, **optimizers}  # what resume.pt saves and --resume loads, by name
 
     expert = {k: torch.as_tensor(demos[k], dtype=torch.float32, device=device) for k in ("obs", "next_obs", "terminations")}
     expert["actions"] = one_hot(torch.as_tensor(demos["actions"], device=device), n_actions)
@@ -790,7 +791,7 @@ if __name__ == "__main__":
     best_return, best = -math.inf, checkpoint(0)
     global_step, next_eval, wall_time_before, resumed_at = 0, args.eval_freq, 0.0, []
     if resume:  # --resume: everything resume.pt holds (see `resume_state` below) back in place
-        for name, obj in {**nets, **optimizers}.items():
+        for name, obj in resumable.items():
             obj.load_state_dict(resume[name])
         rb.load_state_dict(resume["buffer"])
         set_rng_state(resume["rng"], envs.action_space)
@@ -804,7 +805,7 @@ if __name__ == "__main__":
 
     def resume_state() -> dict:
         """All that --resume needs, except the envs' mid-episode states: a resumed run starts new episodes."""
-        state = {name: obj.state_dict() for name, obj in {**nets, **optimizers}.items()}
+        state = {name: obj.state_dict() for name, obj in resumable.items()}
         state.update(buffer=rb.state_dict(), rng=rng_state(envs.action_space), global_step=global_step, next_eval=next_eval)
         state.update(wall_time_s=time.time() - start_time, resumed_at=resumed_at, args=asdict(args))
         return {**state, "provenance": run_provenance}

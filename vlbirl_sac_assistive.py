@@ -875,6 +875,7 @@ if __name__ == "__main__":
         classifier_optimizer=classifier_optimizer,
         reward_optimizer=reward_optimizer,
     )
+    resumable = {**nets, **optimizers}  # what resume.pt saves and --resume loads, by name
 
     expert = {k: torch.as_tensor(demos[k], dtype=torch.float32, device=device) for k in ("obs", "actions", "next_obs")}
     expert["terminations"] = torch.as_tensor(demos["terminations"], dtype=torch.float32, device=device)
@@ -908,7 +909,7 @@ if __name__ == "__main__":
     best_return, best = -math.inf, checkpoint(0)
     global_step, next_eval, wall_time_before, resumed_at = 0, args.eval_freq, 0.0, []
     if resume:  # --resume: everything resume.pt holds (see `resume_state` below) back in place
-        for name, obj in {**nets, **optimizers}.items():
+        for name, obj in resumable.items():
             obj.load_state_dict(resume[name])
         with torch.no_grad():
             log_alpha.copy_(resume["log_alpha"])
@@ -924,7 +925,7 @@ if __name__ == "__main__":
 
     def resume_state() -> dict:
         """All that --resume needs, except the env's mid-episode state: a resumed run starts a new episode."""
-        state = {name: obj.state_dict() for name, obj in {**nets, **optimizers}.items()}
+        state = {name: obj.state_dict() for name, obj in resumable.items()}
         state.update(buffer=rb.state_dict(), rng=rng_state(env.action_space), global_step=global_step, next_eval=next_eval)
         state.update(log_alpha=log_alpha.detach().clone(), wall_time_s=time.time() - start_time, resumed_at=resumed_at)
         return {**state, "args": asdict(args), "provenance": run_provenance}
