@@ -10,8 +10,9 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
   paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
 - PPO learns on r from R_phi, recomputed after each reward update; the environment reward is only logged and evaluated.
 - Discrete actions enter C_theta and R_phi one-hot. B is a FIFO of past rollouts, apart from PPO's on-policy batch.
-- Not in the paper: `--mean-coef` (on) pins the reward's free constant, `--ignore-terminations` (off) removes the
-  termination bias of a learned reward; the README ("Reward drift and termination bias") says why and what they do.
+- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination absorbing`,
+  Kostrikov et al. 2019), the mean penalty `--mean-coef` and a gradient penalty on C_theta `--grad-penalty`; the
+  README ("Where episodes end") says why and what each does.
 
     python vlbirl_ppo.py --env-id LunarLander-v3
     python vlbirl_ppo.py --resume runs/LunarLander-v3__vlbirl_ppo__1__1797400000   # go on after a stop
@@ -79,12 +80,19 @@ class Args:
     """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
     var_coef: float = 0.01
     """lambda: weight of the Var(r) penalty of Eq. objective"""
-    ignore_terminations: bool = False
-    """bootstrap through env terminations in PPO and in q, as through a time limit: our addition, off (the
-    paper's) by default (README, "Reward drift and termination bias")"""
+    termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
+    """at a true termination: absorbing, go on in an absorbing state s_abs whose reward R_phi learns (Kostrikov et al.
+    2019; our addition); paper, stop bootstrapping (the paper's); ignore, bootstrap from s' as at a time limit"""
     mean_coef: float = 0.1
-    """weight of an E[mu^2] penalty that pins the reward's free constant: our addition, 0 is the paper's objective
-    (README, "Reward drift and termination bias")"""
+    """weight of the mean penalty on R_phi's mu, which pins the reward's free constant: our addition (0: the paper's)"""
+    mean_penalty: Literal["mean", "each"] = "mean"
+    """mean: mean_coef (E[mu])^2, only the batch's mean reward pulled to 0; each: mean_coef E[mu^2], every reward"""
+    grad_penalty: float = 0.0
+    """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs (DAC uses
+    10): our addition, 0 is the paper's"""
+    paper_exact: bool = False
+    """the paper's objective and handling as written: --termination paper, --mean-coef 0, --grad-penalty 0 (overrides
+    those flags)"""
     policy_reward: Literal["mean", "sample"] = "mean"
     """the reward PPO learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
     irl_hidden_sizes: tuple[int, ...] = (16, 16)
@@ -133,23 +141,86 @@ class Args:
     eval_freq: int = 10_000
     """evaluate the deterministic (argmax) policy on the true reward every this many steps"""
     eval_episodes: int = 10
-    """episodes per periodic evaluation (from the first demonstration episodes' reset seeds)"""
+    """episodes per periodic evaluation, which picks the best checkpoint on starts that the final one never uses"""
     final_eval_episodes: int = 50
-    """episodes of the final evaluation of the best checkpoint"""
+    """episodes of the final evaluation of the best checkpoint (from the demonstrations' starts first)"""
 
 
-def make_env(env_id: str, num_envs: int, seed: int) -> gym.vector.VectorEnv:
+PAPER_EXACT = dict(termination="paper", mean_coef=0.0, grad_penalty=0.0)
+
+
+def resolve_defaults(args: Args) -> Args:
+    if args.paper_exact:
+        args = replace(args, **PAPER_EXACT)
+    args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
+    return args
+
+
+def make_env(env_id: str, num_envs: int, seed: int, absorbing: bool) -> gym.vector.VectorEnv:
     """A vector of environments that records episode statistics. SAME_STEP autoreset: the step that ends an episode
-    returns the next episode's first observation, and the real last one in info["final_obs"]."""
+    returns the next episode's first observation, and the real last one in info["final_obs"]. With absorbing states,
+    every observation carries the absorbing indicator."""
     envs = gym.make_vec(
         env_id,
         num_envs=num_envs,
         vectorization_mode="sync",
         vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+        wrappers=[AbsorbingIndicator] if absorbing else None,
     )
     envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)
     envs.action_space.seed(seed)
     return envs
+
+
+class AbsorbingIndicator(gym.ObservationWrapper):
+    """--termination absorbing: one more observation feature, the absorbing indicator, 0 in every state of the env;
+    the absorbing state s_abs is all zeros but this 1 (Kostrikov et al. 2019, Sec. 4.2)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        space = env.observation_space
+        self.observation_space = gym.spaces.Box(np.append(space.low, 0.0), np.append(space.high, 1.0), dtype=space.dtype)
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        return with_indicator(obs)
+
+
+def with_indicator(obs: np.ndarray) -> np.ndarray:
+    """Observations (..., obs_dim) of the env with the absorbing indicator 0 appended."""
+    return np.concatenate([obs, np.zeros((*obs.shape[:-1], 1), obs.dtype)], -1)
+
+
+def absorbing_state(obs_dim: int) -> np.ndarray:
+    """s_abs in the widened observation space of AbsorbingIndicator (obs_dim counts the indicator)."""
+    return np.eye(obs_dim, dtype=np.float32)[-1]
+
+
+def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[str, np.ndarray]:
+    """The expert pairs of Algorithm 1, line 6: obs, actions, next_obs, terminations. With absorbing states (the
+    observations already carry the indicator) each true termination's s' becomes s_abs and is followed by the
+    self-loop (s_abs, a_0, s_abs), and nothing is terminated: the classifier sees how often the expert reaches s_abs,
+    as it sees it for the learner in B. With `ignore`, nothing is terminated either."""
+    obs, actions, next_obs, terminated = demos["obs"], demos["actions"], demos["next_obs"], demos["terminations"] > 0
+    if termination != "absorbing":
+        return dict(obs=obs, actions=actions, next_obs=next_obs, terminations=terminated & (termination == "paper"))
+    s_abs = absorbing_state(obs.shape[1])
+    next_obs = np.where(terminated[:, None], s_abs, next_obs)
+    ends = np.flatnonzero(terminated) + 1  # a self-loop row after each terminating row
+    return dict(
+        obs=np.insert(obs, ends, s_abs, axis=0),
+        actions=np.insert(actions, ends, 0.0, axis=0),
+        next_obs=np.insert(next_obs, ends, s_abs, axis=0),
+        terminations=np.zeros(len(obs) + len(ends), dtype=bool),
+    )
+
+
+def state_action(obs: torch.Tensor, actions: torch.Tensor, absorbing: bool) -> torch.Tensor:
+    """(s, a), the input of critics, classifier and reward net. With absorbing states the action is zeroed at s_abs:
+    s_abs loops to itself whatever is done there, so it has one action a_0, and no net depends on a policy's action
+    there."""
+    if absorbing:
+        actions = actions * (1.0 - obs[..., -1:])
+    return torch.cat([obs, actions], -1)
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -182,25 +253,26 @@ class Agent(nn.Module):
 class Classifier(nn.Module):
     """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. classifier)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.net = mlp([obs_dim + act_dim, *hidden, 1], activation=nn.LeakyReLU)
+        self.absorbing = absorbing
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, act], -1)).squeeze(-1)
+        return self.net(state_action(obs, act, self.absorbing)).squeeze(-1)
 
 
 class RewardNet(nn.Module):
     """R_phi(s, a) = N(mu, sigma^2): returns (mu, log sigma), two heads on one LeakyReLU trunk."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
-        self.hidden = tuple(hidden)
+        self.hidden, self.absorbing = tuple(hidden), absorbing
         self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu, log_sigma = self.head(self.trunk(torch.cat([obs, act], -1))).unbind(-1)
+        mu, log_sigma = self.head(self.trunk(state_action(obs, act, self.absorbing))).unbind(-1)
         return mu, log_sigma.clamp(-10.0, 2.0)
 
     def sample(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -301,18 +373,37 @@ def reward_loss(
     var_coef: float,
     optimality: str,
     mean_coef: float = 0.0,
+    mean_penalty: str = "mean",
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Algorithm 1, line 8, Eq. objective: mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
 
     r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
     closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
-    `mean_coef` > 0 adds mean_coef * E[mu^2], which is not in the paper (README, "Reward drift and termination bias")."""
+    `mean_coef` > 0 adds the mean penalty, not in the paper: mean_coef (E[mu])^2 ("mean") or mean_coef E[mu^2]
+    ("each") (README, "Where episodes end")."""
     r, mu, sigma = reward_net.sample(obs, actions)
     q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
     kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
     var = sigma.pow(2).mean()
+    penalty = mu.mean().pow(2) if mean_penalty == "mean" else mu.pow(2).mean()
     info = {"reverse_kl": kl, "reward_var": var, "q_mean": torch.sigmoid(q_logits).mean(), "mu": mu}
-    return kl + var_coef * var + mean_coef * mu.pow(2).mean(), info
+    return kl + var_coef * var + mean_coef * penalty, info
+
+
+def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner_obs, learner_actions) -> torch.Tensor:
+    """E[(||grad_x C_theta(x)|| - 1)^2] at x = eps x_E + (1 - eps) x_L, eps ~ U(0, 1) per pair (Gulrajani et al. 2017,
+    as DAC uses it): C_theta stays smooth between expert and learner pairs, its logits bounded, not free to grow.
+    Pairs with s_abs on either side are left out: s_abs is no point of the env's state space, a path to it means
+    nothing, and C_theta stays free to rate it as low as B demands."""
+    eps = torch.rand(len(expert_obs), 1, device=expert_obs.device)
+    obs = torch.lerp(learner_obs, expert_obs, eps).requires_grad_(True)
+    actions = torch.lerp(learner_actions, expert_actions, eps).requires_grad_(True)
+    grads = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
+    penalty = (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2)
+    if not classifier.absorbing:
+        return penalty.mean()
+    real = (expert_obs[:, -1] == 0) & (learner_obs[:, -1] == 0)
+    return (penalty * real).sum() / real.sum().clamp(min=1)
 
 
 def irl_update(
@@ -332,8 +423,9 @@ def irl_update(
     # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. classifier)
     expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
     c_loss = classifier_loss(expert_logits, learner_logits)
+    gp = gradient_penalty(classifier, e_obs, e_actions, l_obs, l_actions) if args.grad_penalty > 0 else torch.zeros(())
     classifier_optimizer.zero_grad(set_to_none=True)
-    c_loss.backward()
+    (c_loss + args.grad_penalty * gp).backward()
     classifier_optimizer.step()
 
     # Algorithm 1, line 8: update R_phi by Eq. objective on the expert and the learner pairs together
@@ -343,7 +435,18 @@ def irl_update(
         p_logits = classifier(obs, actions)
         v, v_next = value(obs), value(next_obs)
     r_loss, info = reward_loss(
-        reward_net, obs, actions, p_logits, v, v_next, terminations, args.gamma, args.var_coef, args.optimality, args.mean_coef
+        reward_net,
+        obs,
+        actions,
+        p_logits,
+        v,
+        v_next,
+        terminations,
+        args.gamma,
+        args.var_coef,
+        args.optimality,
+        args.mean_coef,
+        args.mean_penalty,
     )
     reward_optimizer.zero_grad(set_to_none=True)
     r_loss.backward()
@@ -354,6 +457,7 @@ def irl_update(
         "losses/classifier_loss": c_loss.detach(),
         "losses/reward_loss": r_loss.detach(),
         "irl/classifier_loss": c_loss.detach(),
+        "irl/grad_penalty": gp.detach(),
         "irl/expert_accuracy": (expert_logits > 0).float().mean(),
         "irl/learner_accuracy": (learner_logits < 0).float().mean(),
         "irl/reverse_kl": info["reverse_kl"].detach(),
@@ -363,10 +467,13 @@ def irl_update(
         "irl/reward_var": info["reward_var"].detach(),
         "irl/q_mean": info["q_mean"].detach(),
         "irl/p_mean": torch.sigmoid(p_logits).mean(),
+        "irl/value_expert": v[:n_e].mean(),
+        "irl/value_learner": v[n_e:].mean(),
         "learner_mu": mu[n_e:],
     }
 
 
+@torch.no_grad()
 @torch.no_grad()
 def learned_reward(reward_net: RewardNet, obs, actions, policy_reward: str) -> torch.Tensor:
     """The reward PPO sees (Algorithm 1, line 9): R_phi's mean, or a reparameterised sample, never the env's."""
@@ -450,7 +557,7 @@ def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarr
     return {"reward_pearson": pearson(mu, true), "reward_spearman": spearman(mu, true), "reward_transitions": len(true)}
 
 
-def load_reward_net(path: str, env_id: str, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
+def load_reward_net(path: str, args: Args, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
     """R_phi of --reward-checkpoint (a VLB-IRL run's best.pt or final.pt), frozen."""
     if not os.path.exists(path):
         raise ValueError(f"--reward-checkpoint {path} does not exist; give the best.pt of a VLB-IRL run (runs/.../best.pt)")
@@ -463,9 +570,14 @@ def load_reward_net(path: str, env_id: str, obs_dim: int, act_dim: int, device: 
     if not isinstance(ckpt, dict) or not {"reward_net", "args"} <= set(ckpt):
         raise ValueError(f"--reward-checkpoint {path} holds no reward_net and args: give a VLB-IRL run's best.pt or final.pt")
     state, run_args = ckpt["reward_net"], ckpt["args"]
-    if run_args["env_id"] != env_id:
-        raise ValueError(f"--reward-checkpoint {path} holds a reward learned on {run_args['env_id']}, not on {env_id}")
-    reward_net = RewardNet(obs_dim, act_dim, tuple(run_args["irl_hidden_sizes"])).to(device)
+    if run_args["env_id"] != args.env_id:
+        raise ValueError(f"--reward-checkpoint {path} holds a reward learned on {run_args['env_id']}, not on {args.env_id}")
+    if run_args.get("termination", "paper") != args.termination:
+        raise ValueError(
+            f"--reward-checkpoint {path} was learned with --termination {run_args.get('termination', 'paper')}; "
+            f"train on it with the same --termination (not {args.termination})"
+        )
+    reward_net = RewardNet(obs_dim, act_dim, tuple(run_args["irl_hidden_sizes"]), args.termination == "absorbing").to(device)
     reward_net.load_state_dict(state)
     return reward_net.requires_grad_(False)
 
@@ -539,14 +651,29 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
     return data
 
 
+def evaluation_seeds(demo_seeds: np.ndarray, args: Args) -> tuple[list[int], list[int], list[int]]:
+    """Reset seeds of the final evaluation (the demonstrations' starts, so that ILE compares the same starts, then fresh
+    seeds), of the periodic evaluation that picks the best checkpoint (the seeds after those: never a final start,
+    so the final figure is not the selection's), and of the periodic ILE (demonstration starts; logged, never used
+    to select)."""
+    demo_seeds = [int(s) for s in demo_seeds]
+    final = demo_seeds[: args.final_eval_episodes]
+    fresh = max(demo_seeds) + 1
+    final += list(range(fresh, fresh + args.final_eval_episodes - len(final)))
+    first = max(final) + 1
+    return final, list(range(first, first + args.eval_episodes)), demo_seeds[: args.eval_episodes]
+
+
 @torch.no_grad()
-def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None = None):
+def episode_returns(env_id: str, seeds: list[int], act, absorbing: bool = False, video_folder: str | None = None):
     """True undiscounted return of one episode from each reset seed (the action space seeded by it too), with the
     actions act(obs, env), and the episodes' transitions (obs, actions, true rewards); with a video folder, the
     first episode is recorded."""
     env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
     if video_folder:
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
+    if absorbing:
+        env = AbsorbingIndicator(env)
     returns, transitions = [], {"obs": [], "actions": [], "rewards": []}
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
@@ -565,16 +692,16 @@ def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None
     return np.array(returns), {k: np.array(v) for k, v in transitions.items()}
 
 
-def evaluate(agent: Agent, env_id: str, seeds: list[int], device: torch.device, video_folder: str | None = None):
+def evaluate(agent: Agent, env_id: str, seeds: list[int], absorbing: bool = False, video_folder: str | None = None):
     """True return of the deterministic (argmax) policy, one episode from each reset seed, and its transitions."""
-    return episode_returns(
-        env_id, seeds, lambda obs, env: int(agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device))), video_folder
-    )
+    device = next(agent.parameters()).device
+    act = lambda obs, env: int(agent.act(torch.as_tensor(obs, dtype=torch.float32, device=device)))  # noqa: E731
+    return episode_returns(env_id, seeds, act, absorbing, video_folder)
 
 
-def random_policy_returns(env_id: str, seeds: list[int]):
+def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool = False):
     """True return of uniformly random actions from the same starts (the 0 of the normalized score), and transitions."""
-    return episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample())
+    return episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample(), absorbing)
 
 
 def new_run_dir(args: Args) -> tuple[str, str]:
@@ -693,8 +820,7 @@ def resumed_args(cli: Args) -> tuple[Args, dict]:
 if __name__ == "__main__":
     warnings.filterwarnings("ignore", message=".*is out of date.*")  # gymnasium's per-env-made v4 warning: see the note
     args = tyro.cli(Args)
-    args, resume = resumed_args(args) if args.resume else (args, None)
-    args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
+    args, resume = resumed_args(args) if args.resume else (resolve_defaults(args), None)
     batch_size = args.num_envs * args.num_steps
     if min(args.irl_updates, args.num_envs, args.num_steps, args.eval_episodes, args.final_eval_episodes) < 1:
         fail("--irl-updates, --num-envs, --num-steps, --eval-episodes and --final-eval-episodes must be >= 1")
@@ -717,10 +843,14 @@ if __name__ == "__main__":
         demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
     except DemoError as e:
         fail(str(e))
+    absorbing = args.termination == "absorbing"
+    if absorbing:  # every observation gets the absorbing indicator, the demonstrations' too
+        env = AbsorbingIndicator(env)
+        demos.update(obs=with_indicator(demos["obs"]), next_obs=with_indicator(demos["next_obs"]))
     obs_dim, n_actions = int(np.prod(env.observation_space.shape)), int(env.action_space.n)
     if args.reward_checkpoint:
         try:
-            frozen_reward = load_reward_net(args.reward_checkpoint, args.env_id, obs_dim, n_actions, device)
+            frozen_reward = load_reward_net(args.reward_checkpoint, args, obs_dim, n_actions, device)
         except ValueError as e:
             fail(str(e))
         args.irl_hidden_sizes = frozen_reward.hidden  # the checkpoint's, so that this run's own checkpoints reload
@@ -742,36 +872,45 @@ if __name__ == "__main__":
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     run_provenance = provenance()
 
-    envs = make_env(args.env_id, args.num_envs, args.seed)
+    envs = make_env(args.env_id, args.num_envs, args.seed, absorbing)
 
     # Algorithm 1, line 1: initialise the learner policy, the buffer B, the classifier and the reward function
     agent = Agent(obs_dim, n_actions, args.hidden_sizes).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     rb = RolloutFIFO(args.buffer_size, obs_dim, n_actions, device)
-    classifier = Classifier(obs_dim, n_actions, args.irl_hidden_sizes).to(device)
-    reward_net = frozen_reward if args.reward_checkpoint else RewardNet(obs_dim, n_actions, args.irl_hidden_sizes).to(device)
+    classifier = Classifier(obs_dim, n_actions, args.irl_hidden_sizes, absorbing).to(device)
+    if args.reward_checkpoint:
+        reward_net = frozen_reward
+    else:
+        reward_net = RewardNet(obs_dim, n_actions, args.irl_hidden_sizes, absorbing).to(device)
     classifier_optimizer = torch.optim.Adam(classifier.parameters(), lr=args.classifier_lr)
     reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
     nets = dict(agent=agent, classifier=classifier, reward_net=reward_net)
     optimizers = dict(optimizer=optimizer, classifier_optimizer=classifier_optimizer, reward_optimizer=reward_optimizer)
     resumable = {**nets, **optimizers}  # what resume.pt saves and --resume loads, by name
 
-    expert = {k: torch.as_tensor(demos[k], dtype=torch.float32, device=device) for k in ("obs", "next_obs", "terminations")}
-    expert["actions"] = one_hot(torch.as_tensor(demos["actions"], device=device), n_actions)
-    if args.ignore_terminations:
-        expert["terminations"].zero_()
+    expert_data = expert_transitions(demos, args.termination)
+    expert = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in expert_data.items()}
+    expert["actions"] = one_hot(torch.as_tensor(expert_data["actions"], device=device), n_actions)
     num_expert = len(expert["obs"])
+    s_abs = torch.as_tensor(absorbing_state(obs_dim), device=device)
+    a_0 = torch.zeros(n_actions, device=device)  # the absorbing state's one action (the nets zero any action there)
+
+    def value(obs: torch.Tensor) -> torch.Tensor:
+        """V(s), PPO's critic, the V of Eq. advantage_optimality and of GAE. At s_abs, which no rollout visits and
+        which loops to itself with reward R_phi(s_abs, a_0) for ever: its exact value R_phi(s_abs, a_0) / (1 - gamma)."""
+        v = agent.value(obs)
+        if not absorbing:
+            return v
+        v_abs = reward_net(s_abs[None], a_0[None])[0] / (1.0 - args.gamma)
+        return torch.where(obs[..., -1] > 0.5, v_abs, v)
 
     def checkpoint(step: int) -> dict:
         """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
         state = {k: copy.deepcopy(m.state_dict()) for k, m in nets.items()}
         return {**state, "global_step": step, "args": asdict(args), "provenance": run_provenance}
 
-    # Evaluation starts: the demonstrations' reset seeds (so that ILE compares the same starts), then fresh ones.
-    demo_seeds = [int(s) for s in demos["episode_seeds"]]
-    final_seeds = demo_seeds[: args.final_eval_episodes]
-    final_seeds += list(range(max(demo_seeds) + 1, max(demo_seeds) + 1 + args.final_eval_episodes - len(final_seeds)))
-    eval_seeds = final_seeds[: args.eval_episodes]
+    final_seeds, selection_seeds, ile_seeds = evaluation_seeds(demos["episode_seeds"], args)
     expert_returns = demos["episode_returns"].astype(np.float64)
 
     def ile(returns: np.ndarray) -> float:
@@ -815,6 +954,7 @@ if __name__ == "__main__":
     progress = Progress(args.total_timesteps, global_step, args.progress_freq)
     while global_step + batch_size <= args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi ...
+        absorbed, episode_lengths = 0, []
         for t in range(args.num_steps):
             with torch.no_grad():
                 dist = agent.dist(obs)
@@ -828,8 +968,12 @@ if __name__ == "__main__":
             rollout["obs"][t], rollout["actions"][t] = obs, action
             rollout["next_obs"][t] = torch.as_tensor(real_next_obs, dtype=torch.float32, device=device)
             rollout["true_rewards"][t] = torch.as_tensor(true_reward, dtype=torch.float32, device=device)
-            rollout["terminations"][t] = torch.as_tensor(terminated & (not args.ignore_terminations), device=device)
-            rollout["truncations"][t] = torch.as_tensor(truncated | (terminated & args.ignore_terminations), device=device)
+            if absorbing:  # a true termination goes on in s_abs: s' is s_abs, the trace ends there, and it bootstraps
+                rollout["next_obs"][t, terminated] = s_abs
+                absorbed += int(terminated.sum())
+            paper = args.termination == "paper"
+            rollout["terminations"][t] = torch.as_tensor(terminated & paper, device=device)
+            rollout["truncations"][t] = torch.as_tensor(truncated | (terminated & (not paper)), device=device)
             obs = torch.as_tensor(next_obs, dtype=torch.float32, device=device)
             global_step += args.num_envs
             progress(global_step)
@@ -837,13 +981,23 @@ if __name__ == "__main__":
                 writer.add_scalar("charts/episodic_return", float(info["episode"]["r"][i]), global_step)
                 progress.episode_return = float(info["episode"]["r"][i])
                 writer.add_scalar("charts/episodic_length", int(info["episode"]["l"][i]), global_step)
+                episode_lengths.append(int(info["episode"]["l"][i]))
         rollout["actions_onehot"] = one_hot(rollout["actions"], n_actions)
         flat = {
             k: rollout[k].reshape(batch_size, *rollout[k].shape[2:])
             for k in ("obs", "actions", "actions_onehot", "logp", "next_obs", "true_rewards", "terminations")
         }
-        # ... and add them to B
+        # ... and add them to B, with the self-loop (s_abs, a_0, s_abs) of each true termination
         rb.add(flat["obs"], flat["actions_onehot"], flat["true_rewards"], flat["next_obs"], flat["terminations"])
+        if absorbed:
+            loops = s_abs.expand(absorbed, -1)
+            rb.add(
+                loops,
+                a_0.expand(absorbed, -1),
+                torch.zeros(absorbed, device=device),
+                loops,
+                torch.zeros(absorbed, device=device),
+            )
 
         if args.reward_checkpoint:  # reward transfer: R_phi is frozen, and Algorithm 1, lines 5-8 are left out
             l_obs, l_actions, _, _, l_true_rewards = rb.sample(args.irl_batch_size)
@@ -854,22 +1008,22 @@ if __name__ == "__main__":
                 l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
                 # Algorithm 1, line 6: a random minibatch of expert pairs
                 idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
-                expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
+                e_obs, e_actions, e_next_obs, e_terminations = (expert[k][idx] for k in expert_data)
                 # Algorithm 1, lines 7-8: a classifier step and a reward step
                 irl_info = irl_update(
                     classifier,
                     reward_net,
                     classifier_optimizer,
                     reward_optimizer,
-                    agent.value,
-                    expert_batch,
+                    value,
+                    (e_obs, e_actions, e_next_obs, e_terminations),
                     (l_obs, l_actions, l_next_obs, l_terminations),
                     args,
                 )
 
         # Algorithm 1, line 9: update pi_psi by PPO on the learned reward, recomputed from the updated R_phi
         with torch.no_grad():
-            rollout["next_values"] = agent.value(rollout["next_obs"])
+            rollout["next_values"] = value(rollout["next_obs"])
             advantages, returns = ppo_advantages(reward_net, rollout, args)
         b_adv, b_ret = advantages.reshape(-1), returns.reshape(-1)
         for _ in range(args.update_epochs):
@@ -888,17 +1042,24 @@ if __name__ == "__main__":
         progress(global_step)
         metrics = {k: float(v) for k, v in {**irl_info, **ppo_info}.items() if k != "learner_mu"}
         metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
+        metrics["irl/learner_episode_length"] = np.mean(episode_lengths) if episode_lengths else math.nan
+        if absorbing:  # what R_phi, C_theta and V make of s_abs
+            with torch.no_grad():
+                s_a = (s_abs[None], a_0[None])
+                metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
+                metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
+                metrics["irl/value_absorbing"] = value(s_abs[None]).item()
         metrics["charts/SPS"] = global_step / (time.time() - start_time)
         for key, val in metrics.items():
             writer.add_scalar(key, val, global_step)
 
         if global_step >= next_eval or global_step + batch_size > args.total_timesteps:
             next_eval += args.eval_freq
-            eval_returns, _ = evaluate(agent, args.env_id, eval_seeds, device)
+            eval_returns, _ = evaluate(agent, args.env_id, selection_seeds, absorbing)
             writer.add_scalar("eval/return_mean", eval_returns.mean(), global_step)
             progress.eval_return = float(eval_returns.mean())
             writer.add_scalar("eval/return_std", eval_returns.std(), global_step)
-            writer.add_scalar("eval/ile", ile(eval_returns), global_step)
+            writer.add_scalar("eval/ile", ile(evaluate(agent, args.env_id, ile_seeds, absorbing)[0]), global_step)
             accuracy = (
                 ""
                 if args.reward_checkpoint
@@ -926,8 +1087,8 @@ if __name__ == "__main__":
     # Final evaluation of the best checkpoint (paper, Sec. 5): 50 episodes from the demonstrations' starts
     agent.load_state_dict(best["agent"])
     video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
-    returns, learner_transitions = evaluate(agent, args.env_id, final_seeds, device, video_folder)
-    random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds)
+    returns, learner_transitions = evaluate(agent, args.env_id, final_seeds, absorbing, video_folder)
+    random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds, absorbing)
     # The best checkpoint's R_phi against the true reward, on a fixed set of transitions: the demonstrations, the
     # random-action episodes and the final evaluation's episodes (README, "Judging the learned reward")
     reward_net.load_state_dict(best["reward_net"])

@@ -12,8 +12,9 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
   V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), is SAC's soft value.
 - Assistive Gym (old `gym` 0.21 API, installed from GitHub: README, "Assistive Gym") is adapted to gymnasium; any
   gymnasium continuous-control env works as well, e.g. the robot-arm task Reacher-v4, whose demonstrations ship.
-- Not in the paper: `--mean-coef` (on) pins the reward's free constant, `--ignore-terminations` (off) removes the
-  termination bias of a learned reward; the README ("Reward drift and termination bias") says why and what they do.
+- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination absorbing`,
+  Kostrikov et al. 2019), the mean penalty `--mean-coef`, a gradient penalty on C_theta `--grad-penalty`, and noise on
+  the expert actions that C_theta sees `--expert-noise`; the README ("Where episodes end") says why and what each does.
 
     python vlbirl_sac_assistive.py --env-id FeedingSawyer-v1
     python vlbirl_sac_assistive.py --env-id Reacher-v4
@@ -82,12 +83,21 @@ class Args:
     """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
     var_coef: float = 0.01
     """lambda: weight of the Var(r) penalty of Eq. objective"""
-    ignore_terminations: bool = False
-    """bootstrap through env terminations in SAC and in q, as through a time limit: our addition, off (the
-    paper's) by default (README, "Reward drift and termination bias")"""
+    termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
+    """at a true termination: absorbing, go on in an absorbing state s_abs whose reward R_phi learns (Kostrikov et al.
+    2019; our addition); paper, stop bootstrapping (the paper's); ignore, bootstrap from s' as at a time limit"""
     mean_coef: float = 0.1
-    """weight of an E[mu^2] penalty that pins the reward's free constant: our addition, 0 is the paper's objective
-    (README, "Reward drift and termination bias")"""
+    """weight of the mean penalty on R_phi's mu, which pins the reward's free constant: our addition (0: the paper's)"""
+    mean_penalty: Literal["mean", "each"] = "mean"
+    """mean: mean_coef (E[mu])^2, only the batch's mean reward pulled to 0; each: mean_coef E[mu^2], every reward"""
+    grad_penalty: float = 0.0
+    """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs (DAC uses
+    10): our addition, 0 is the paper's"""
+    expert_noise: bool = False
+    """add the learner's exploration noise to the expert actions that C_theta sees: our addition, off is the paper's"""
+    paper_exact: bool = False
+    """the paper's objective and handling as written: --termination paper, --mean-coef 0, --grad-penalty 0, no
+    --expert-noise (overrides those flags)"""
     policy_reward: Literal["mean", "sample"] = "mean"
     """the reward SAC learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
     irl_hidden_sizes: tuple[int, ...] = (64, 64)
@@ -137,12 +147,17 @@ class Args:
     eval_freq: int = 10_000
     """evaluate the deterministic policy on the true reward every this many steps"""
     eval_episodes: int = 10
-    """episodes per periodic evaluation (from the first demonstration episodes' reset seeds)"""
+    """episodes per periodic evaluation, which picks the best checkpoint on starts that the final one never uses"""
     final_eval_episodes: int = 50
-    """episodes of the final evaluation of the best checkpoint"""
+    """episodes of the final evaluation of the best checkpoint (from the demonstrations' starts first)"""
+
+
+PAPER_EXACT = dict(termination="paper", mean_coef=0.0, grad_penalty=0.0, expert_noise=False)
 
 
 def resolve_defaults(args: Args) -> Args:
+    if args.paper_exact:
+        args = replace(args, **PAPER_EXACT)
     args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
     if args.learning_starts is None:
         args.learning_starts = min(10_000, args.total_timesteps // 2)
@@ -226,6 +241,57 @@ def make_env(env_id: str, seed: int) -> gym.Env:
     return env
 
 
+class AbsorbingIndicator(gym.ObservationWrapper):
+    """--termination absorbing: one more observation feature, the absorbing indicator, 0 in every state of the env;
+    the absorbing state s_abs is all zeros but this 1 (Kostrikov et al. 2019, Sec. 4.2)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        space = env.observation_space
+        self.observation_space = gym.spaces.Box(np.append(space.low, 0.0), np.append(space.high, 1.0), dtype=space.dtype)
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        return with_indicator(obs)
+
+
+def with_indicator(obs: np.ndarray) -> np.ndarray:
+    """Observations (..., obs_dim) of the env with the absorbing indicator 0 appended."""
+    return np.concatenate([obs, np.zeros((*obs.shape[:-1], 1), obs.dtype)], -1)
+
+
+def absorbing_state(obs_dim: int) -> np.ndarray:
+    """s_abs in the widened observation space of AbsorbingIndicator (obs_dim counts the indicator)."""
+    return np.eye(obs_dim, dtype=np.float32)[-1]
+
+
+def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[str, np.ndarray]:
+    """The expert pairs of Algorithm 1, line 6: obs, actions, next_obs, terminations. With absorbing states (the
+    observations already carry the indicator) each true termination's s' becomes s_abs and is followed by the
+    self-loop (s_abs, a_0, s_abs), and nothing is terminated: the classifier sees how often the expert reaches s_abs,
+    as it sees it for the learner in B. With `ignore`, nothing is terminated either."""
+    obs, actions, next_obs, terminated = demos["obs"], demos["actions"], demos["next_obs"], demos["terminations"] > 0
+    if termination != "absorbing":
+        return dict(obs=obs, actions=actions, next_obs=next_obs, terminations=terminated & (termination == "paper"))
+    s_abs = absorbing_state(obs.shape[1])
+    next_obs = np.where(terminated[:, None], s_abs, next_obs)
+    ends = np.flatnonzero(terminated) + 1  # a self-loop row after each terminating row
+    return dict(
+        obs=np.insert(obs, ends, s_abs, axis=0),
+        actions=np.insert(actions, ends, 0.0, axis=0),
+        next_obs=np.insert(next_obs, ends, s_abs, axis=0),
+        terminations=np.zeros(len(obs) + len(ends), dtype=bool),
+    )
+
+
+def state_action(obs: torch.Tensor, actions: torch.Tensor, absorbing: bool) -> torch.Tensor:
+    """(s, a), the input of critics, classifier and reward net. With absorbing states the action is zeroed at s_abs:
+    s_abs loops to itself whatever is done there, so it has one action a_0, and no net depends on a policy's action
+    there."""
+    if absorbing:
+        actions = actions * (1.0 - obs[..., -1:])
+    return torch.cat([obs, actions], -1)
+
+
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
     layers = []
     for i in range(len(sizes) - 1):
@@ -276,13 +342,14 @@ class EnsembleLinear(nn.Module):
 class TwinQ(nn.Module):
     """SAC's two critics Q1, Q2 as one ensemble: returns (2, B)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         sizes = [obs_dim + act_dim, *hidden, 1]
         self.layers = nn.ModuleList(EnsembleLinear(2, sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1))
+        self.absorbing = absorbing
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([obs, act], -1).expand(2, -1, -1)
+        x = state_action(obs, act, self.absorbing).expand(2, -1, -1)
         for layer in self.layers[:-1]:
             x = layer(x).relu_()  # in place: the same values, and ~15% faster updates than F.relu's new tensor
         return self.layers[-1](x).squeeze(-1)
@@ -291,25 +358,26 @@ class TwinQ(nn.Module):
 class Classifier(nn.Module):
     """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. classifier)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.net = mlp([obs_dim + act_dim, *hidden, 1], activation=nn.LeakyReLU)
+        self.absorbing = absorbing
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, act], -1)).squeeze(-1)
+        return self.net(state_action(obs, act, self.absorbing)).squeeze(-1)
 
 
 class RewardNet(nn.Module):
     """R_phi(s, a) = N(mu, sigma^2): returns (mu, log sigma), two heads on one LeakyReLU trunk."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
-        self.hidden = tuple(hidden)
+        self.hidden, self.absorbing = tuple(hidden), absorbing
         self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu, log_sigma = self.head(self.trunk(torch.cat([obs, act], -1))).unbind(-1)
+        mu, log_sigma = self.head(self.trunk(state_action(obs, act, self.absorbing))).unbind(-1)
         return mu, log_sigma.clamp(-10.0, 2.0)
 
     def sample(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -401,18 +469,37 @@ def reward_loss(
     var_coef: float,
     optimality: str,
     mean_coef: float = 0.0,
+    mean_penalty: str = "mean",
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Algorithm 1, line 8, Eq. objective: mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
 
     r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
     closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
-    `mean_coef` > 0 adds mean_coef * E[mu^2], which is not in the paper (README, "Reward drift and termination bias")."""
+    `mean_coef` > 0 adds the mean penalty, not in the paper: mean_coef (E[mu])^2 ("mean") or mean_coef E[mu^2]
+    ("each") (README, "Where episodes end")."""
     r, mu, sigma = reward_net.sample(obs, actions)
     q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
     kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
     var = sigma.pow(2).mean()
+    penalty = mu.mean().pow(2) if mean_penalty == "mean" else mu.pow(2).mean()
     info = {"reverse_kl": kl, "reward_var": var, "q_mean": torch.sigmoid(q_logits).mean(), "mu": mu}
-    return kl + var_coef * var + mean_coef * mu.pow(2).mean(), info
+    return kl + var_coef * var + mean_coef * penalty, info
+
+
+def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner_obs, learner_actions) -> torch.Tensor:
+    """E[(||grad_x C_theta(x)|| - 1)^2] at x = eps x_E + (1 - eps) x_L, eps ~ U(0, 1) per pair (Gulrajani et al. 2017,
+    as DAC uses it): C_theta stays smooth between expert and learner pairs, its logits bounded, not free to grow.
+    Pairs with s_abs on either side are left out: s_abs is no point of the env's state space, a path to it means
+    nothing, and C_theta stays free to rate it as low as B demands."""
+    eps = torch.rand(len(expert_obs), 1, device=expert_obs.device)
+    obs = torch.lerp(learner_obs, expert_obs, eps).requires_grad_(True)
+    actions = torch.lerp(learner_actions, expert_actions, eps).requires_grad_(True)
+    grads = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
+    penalty = (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2)
+    if not classifier.absorbing:
+        return penalty.mean()
+    real = (expert_obs[:, -1] == 0) & (learner_obs[:, -1] == 0)
+    return (penalty * real).sum() / real.sum().clamp(min=1)
 
 
 def irl_update(
@@ -432,8 +519,9 @@ def irl_update(
     # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. classifier)
     expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
     c_loss = classifier_loss(expert_logits, learner_logits)
+    gp = gradient_penalty(classifier, e_obs, e_actions, l_obs, l_actions) if args.grad_penalty > 0 else torch.zeros(())
     classifier_optimizer.zero_grad(set_to_none=True)
-    c_loss.backward()
+    (c_loss + args.grad_penalty * gp).backward()
     classifier_optimizer.step()
 
     # Algorithm 1, line 8: update R_phi by Eq. objective on the expert and the learner pairs together
@@ -443,7 +531,18 @@ def irl_update(
         p_logits = classifier(obs, actions)
         v, v_next = value(obs), value(next_obs)
     r_loss, info = reward_loss(
-        reward_net, obs, actions, p_logits, v, v_next, terminations, args.gamma, args.var_coef, args.optimality, args.mean_coef
+        reward_net,
+        obs,
+        actions,
+        p_logits,
+        v,
+        v_next,
+        terminations,
+        args.gamma,
+        args.var_coef,
+        args.optimality,
+        args.mean_coef,
+        args.mean_penalty,
     )
     reward_optimizer.zero_grad(set_to_none=True)
     r_loss.backward()
@@ -454,6 +553,7 @@ def irl_update(
         "losses/classifier_loss": c_loss.detach(),
         "losses/reward_loss": r_loss.detach(),
         "irl/classifier_loss": c_loss.detach(),
+        "irl/grad_penalty": gp.detach(),
         "irl/expert_accuracy": (expert_logits > 0).float().mean(),
         "irl/learner_accuracy": (learner_logits < 0).float().mean(),
         "irl/reverse_kl": info["reverse_kl"].detach(),
@@ -463,6 +563,8 @@ def irl_update(
         "irl/reward_var": info["reward_var"].detach(),
         "irl/q_mean": info["q_mean"].detach(),
         "irl/p_mean": torch.sigmoid(p_logits).mean(),
+        "irl/value_expert": v[:n_e].mean(),
+        "irl/value_learner": v[n_e:].mean(),
         "learner_mu": mu[n_e:],
     }
 
@@ -476,6 +578,8 @@ def soft_value(actor: Actor, qf: TwinQ, obs: torch.Tensor, alpha: torch.Tensor) 
     """SAC's V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), one sample: the V of Eq.
     advantage_optimality (with the online critics), and of the soft target (with the target critics)."""
     actions, log_prob = actor.sample(obs)
+    if qf.absorbing:  # s_abs has one action, a_0: no entropy to earn there, V(s_abs) = min_i Q_i(s_abs, a_0)
+        log_prob = log_prob * (1.0 - obs[..., -1])
     return qf(obs, actions).min(0).values - alpha * log_prob
 
 
@@ -541,7 +645,7 @@ def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarr
     return {"reward_pearson": pearson(mu, true), "reward_spearman": spearman(mu, true), "reward_transitions": len(true)}
 
 
-def load_reward_net(path: str, env_id: str, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
+def load_reward_net(path: str, args: Args, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
     """R_phi of --reward-checkpoint (a VLB-IRL run's best.pt or final.pt), frozen."""
     if not os.path.exists(path):
         raise ValueError(f"--reward-checkpoint {path} does not exist; give the best.pt of a VLB-IRL run (runs/.../best.pt)")
@@ -554,9 +658,14 @@ def load_reward_net(path: str, env_id: str, obs_dim: int, act_dim: int, device: 
     if not isinstance(ckpt, dict) or not {"reward_net", "args"} <= set(ckpt):
         raise ValueError(f"--reward-checkpoint {path} holds no reward_net and args: give a VLB-IRL run's best.pt or final.pt")
     state, run_args = ckpt["reward_net"], ckpt["args"]
-    if run_args["env_id"] != env_id:
-        raise ValueError(f"--reward-checkpoint {path} holds a reward learned on {run_args['env_id']}, not on {env_id}")
-    reward_net = RewardNet(obs_dim, act_dim, tuple(run_args["irl_hidden_sizes"])).to(device)
+    if run_args["env_id"] != args.env_id:
+        raise ValueError(f"--reward-checkpoint {path} holds a reward learned on {run_args['env_id']}, not on {args.env_id}")
+    if run_args.get("termination", "paper") != args.termination:
+        raise ValueError(
+            f"--reward-checkpoint {path} was learned with --termination {run_args.get('termination', 'paper')}; "
+            f"train on it with the same --termination (not {args.termination})"
+        )
+    reward_net = RewardNet(obs_dim, act_dim, tuple(run_args["irl_hidden_sizes"]), args.termination == "absorbing").to(device)
     reward_net.load_state_dict(state)
     return reward_net.requires_grad_(False)
 
@@ -628,8 +737,21 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
     return data
 
 
+def evaluation_seeds(demo_seeds: np.ndarray, args: Args) -> tuple[list[int], list[int], list[int]]:
+    """Reset seeds of the final evaluation (the demonstrations' starts, so that ILE compares the same starts, then fresh
+    seeds), of the periodic evaluation that picks the best checkpoint (the seeds after those: never a final start,
+    so the final figure is not the selection's), and of the periodic ILE (demonstration starts; logged, never used
+    to select)."""
+    demo_seeds = [int(s) for s in demo_seeds]
+    final = demo_seeds[: args.final_eval_episodes]
+    fresh = max(demo_seeds) + 1
+    final += list(range(fresh, fresh + args.final_eval_episodes - len(final)))
+    first = max(final) + 1
+    return final, list(range(first, first + args.eval_episodes)), demo_seeds[: args.eval_episodes]
+
+
 @torch.no_grad()
-def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None = None):
+def episode_returns(env_id: str, seeds: list[int], act, absorbing: bool = False, video_folder: str | None = None):
     """True undiscounted return of one episode from each reset seed (the action space seeded by it too), with the
     actions act(obs, env), the episode's task success (Assistive Gym's info["task_success"] at its last step, NaN for
     an env that reports none) and the episodes' transitions (obs, actions, true rewards). With a video folder, the
@@ -637,6 +759,8 @@ def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None
     env = make_base_env(env_id, render_mode="rgb_array" if video_folder else None)
     if video_folder:
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
+    if absorbing:
+        env = AbsorbingIndicator(env)
     returns, successes, transitions = [], [], {"obs": [], "actions": [], "rewards": []}
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
@@ -656,19 +780,21 @@ def episode_returns(env_id: str, seeds: list[int], act, video_folder: str | None
     return np.array(returns), np.array(successes), {k: np.array(v) for k, v in transitions.items()}
 
 
-def evaluate(actor: Actor, env_id: str, seeds: list[int], device: torch.device, video_folder: str | None = None):
+def evaluate(actor: Actor, env_id: str, seeds: list[int], absorbing: bool = False, video_folder: str | None = None):
     """True return, task success and transitions of the deterministic policy, one episode from each reset seed."""
+    device = actor.action_scale.device
     return episode_returns(
         env_id,
         seeds,
         lambda obs, env: actor(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy(),
+        absorbing,
         video_folder,
     )
 
 
-def random_policy_returns(env_id: str, seeds: list[int]):
+def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool = False):
     """True return of uniformly random actions from the same starts (the 0 of the normalized score), and transitions."""
-    returns, _, transitions = episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample())
+    returns, _, transitions = episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample(), absorbing)
     return returns, transitions
 
 
@@ -821,12 +947,16 @@ if __name__ == "__main__":
         demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
     except DemoError as e:
         fail(str(e))
+    absorbing = args.termination == "absorbing"
+    if absorbing:  # every observation gets the absorbing indicator, the demonstrations' too
+        env = AbsorbingIndicator(env)
+        demos.update(obs=with_indicator(demos["obs"]), next_obs=with_indicator(demos["next_obs"]))
     if args.capture_video and is_assistive(args.env_id):
         fail(f"--capture-video works with gymnasium envs only, not the Assistive Gym env {args.env_id}")
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
     if args.reward_checkpoint:
         try:
-            frozen_reward = load_reward_net(args.reward_checkpoint, args.env_id, obs_dim, act_dim, device)
+            frozen_reward = load_reward_net(args.reward_checkpoint, args, obs_dim, act_dim, device)
         except ValueError as e:
             fail(str(e))
         args.irl_hidden_sizes = frozen_reward.hidden  # the checkpoint's, so that this run's own checkpoints reload
@@ -853,7 +983,7 @@ if __name__ == "__main__":
 
     # Algorithm 1, line 1: initialise the learner policy, the buffer B, the classifier and the reward function
     actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
-    qf = TwinQ(obs_dim, act_dim, args.hidden_sizes).to(device)
+    qf = TwinQ(obs_dim, act_dim, args.hidden_sizes, absorbing).to(device)
     qf_target = copy.deepcopy(qf)
     online, targets = list(qf.parameters()), list(qf_target.parameters())
     actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate, fused=True)  # fused: one kernel, +6%
@@ -863,8 +993,12 @@ if __name__ == "__main__":
     alpha_optimizer = torch.optim.Adam([log_alpha], lr=args.learning_rate)
     target_entropy = -float(act_dim) if args.target_entropy is None else args.target_entropy
     rb = ReplayBuffer(min(args.buffer_size, args.total_timesteps), obs_dim, act_dim, device)
-    classifier = Classifier(obs_dim, act_dim, args.irl_hidden_sizes).to(device)
-    reward_net = frozen_reward if args.reward_checkpoint else RewardNet(obs_dim, act_dim, args.irl_hidden_sizes).to(device)
+    classifier = Classifier(obs_dim, act_dim, args.irl_hidden_sizes, absorbing).to(device)
+    if args.reward_checkpoint:
+        reward_net = frozen_reward
+    else:
+        reward_net = RewardNet(obs_dim, act_dim, args.irl_hidden_sizes, absorbing).to(device)
+
     classifier_optimizer = torch.optim.Adam(classifier.parameters(), lr=args.classifier_lr)
     reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
     nets = dict(actor=actor, qf=qf, qf_target=qf_target, classifier=classifier, reward_net=reward_net)
@@ -877,11 +1011,11 @@ if __name__ == "__main__":
     )
     resumable = {**nets, **optimizers}  # what resume.pt saves and --resume loads, by name
 
-    expert = {k: torch.as_tensor(demos[k], dtype=torch.float32, device=device) for k in ("obs", "actions", "next_obs")}
-    expert["terminations"] = torch.as_tensor(demos["terminations"], dtype=torch.float32, device=device)
-    if args.ignore_terminations:
-        expert["terminations"].zero_()
+    expert_data = expert_transitions(demos, args.termination)
+    expert = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in expert_data.items()}
     num_expert = len(expert["obs"])
+    s_abs = torch.as_tensor(absorbing_state(obs_dim), device=device)
+    a_0 = np.zeros(act_dim, dtype=np.float32)  # the absorbing state's one action (the nets zero any action there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
         """SAC's soft V(s) = min(Q1, Q2)(s, a) - alpha log pi(a|s), a ~ pi, the V of Eq. advantage_optimality."""
@@ -893,11 +1027,7 @@ if __name__ == "__main__":
         state["log_alpha"] = log_alpha.detach().clone()
         return {**state, "global_step": step, "args": asdict(args), "provenance": run_provenance}
 
-    # Evaluation starts: the demonstrations' reset seeds (so that ILE compares the same starts), then fresh ones.
-    demo_seeds = [int(s) for s in demos["episode_seeds"]]
-    final_seeds = demo_seeds[: args.final_eval_episodes]
-    final_seeds += list(range(max(demo_seeds) + 1, max(demo_seeds) + 1 + args.final_eval_episodes - len(final_seeds)))
-    eval_seeds = final_seeds[: args.eval_episodes]
+    final_seeds, selection_seeds, ile_seeds = evaluation_seeds(demos["episode_seeds"], args)
     expert_returns = demos["episode_returns"].astype(np.float64)
 
     def ile(returns: np.ndarray) -> float:
@@ -935,6 +1065,7 @@ if __name__ == "__main__":
     progress = Progress(args.total_timesteps, global_step, args.progress_freq)
     while global_step < args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi (a sample, plus the paper's action noise)
+        episode_lengths = []
         for _ in range(min(args.rollout_steps, args.total_timesteps - global_step)):
             if global_step < args.learning_starts:
                 action = env.action_space.sample()
@@ -944,15 +1075,20 @@ if __name__ == "__main__":
                     noise = torch.randn_like(a) * args.exploration_noise * actor.action_scale
                     action = (a + noise).clamp(action_low, action_high).cpu().numpy()
             next_obs, true_reward, terminated, truncated, info = env.step(action)
-            # terminated ends bootstrapping; truncated (time limit) does not, and next_obs is the real s'
-            rb.add(obs, action, float(true_reward), next_obs, terminated and not args.ignore_terminations)
+            if terminated and absorbing:  # (s, a, s_abs) and the self-loop (s_abs, a_0, s_abs), both bootstrapped
+                rb.add(obs, action, float(true_reward), s_abs, False)
+                rb.add(s_abs, a_0, 0.0, s_abs, False)
+            else:  # with the paper's handling a termination ends bootstrapping; a time limit never does (s' is real)
+                rb.add(obs, action, float(true_reward), next_obs, terminated and args.termination == "paper")
             obs = next_obs
+
             global_step += 1
             progress(global_step)
             if terminated or truncated:
                 writer.add_scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
                 progress.episode_return = float(info["episode"]["r"])
                 writer.add_scalar("charts/episodic_length", int(info["episode"]["l"]), global_step)
+                episode_lengths.append(int(info["episode"]["l"]))
                 if "task_success" in info:  # Assistive Gym's count of the goal reached
                     writer.add_scalar("charts/task_success", float(info["task_success"]), global_step)
                 obs, _ = env.reset()
@@ -968,7 +1104,10 @@ if __name__ == "__main__":
                 l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
                 # Algorithm 1, line 6: a random minibatch of expert pairs
                 idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
-                expert_batch = tuple(expert[k][idx] for k in ("obs", "actions", "next_obs", "terminations"))
+                e_obs, e_actions, e_next_obs, e_terminations = (expert[k][idx] for k in expert_data)
+                if args.expert_noise:  # the learner's exploration noise on the expert's actions too, as in B
+                    noise = torch.randn_like(e_actions) * args.exploration_noise * actor.action_scale
+                    e_actions = (e_actions + noise).clamp(action_low, action_high)
                 # Algorithm 1, lines 7-8: a classifier step and a reward step
                 irl_info = irl_update(
                     classifier,
@@ -976,7 +1115,7 @@ if __name__ == "__main__":
                     classifier_optimizer,
                     reward_optimizer,
                     value,
-                    expert_batch,
+                    (e_obs, e_actions, e_next_obs, e_terminations),
                     (l_obs, l_actions, l_next_obs, l_terminations),
                     args,
                 )
@@ -1006,6 +1145,13 @@ if __name__ == "__main__":
         progress(global_step)
         metrics = {k: float(v) for k, v in irl_info.items() if k != "learner_mu"}
         metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
+        metrics["irl/learner_episode_length"] = np.mean(episode_lengths) if episode_lengths else math.nan
+        if absorbing:  # what R_phi, C_theta and V make of s_abs
+            with torch.no_grad():
+                s_a = (s_abs[None], torch.as_tensor(a_0, device=device)[None])
+                metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
+                metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
+                metrics["irl/value_absorbing"] = value(s_abs[None]).item()
         metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
         metrics["losses/alpha"], metrics["losses/entropy"] = log_alpha.exp().item(), -log_prob.mean().item()
         if args.autotune:
@@ -1016,11 +1162,11 @@ if __name__ == "__main__":
 
         if global_step >= next_eval or global_step >= args.total_timesteps:
             next_eval += args.eval_freq
-            returns, successes, _ = evaluate(actor, args.env_id, eval_seeds, device)
+            returns, successes, _ = evaluate(actor, args.env_id, selection_seeds, absorbing)
             writer.add_scalar("eval/return_mean", returns.mean(), global_step)
             progress.eval_return = float(returns.mean())
             writer.add_scalar("eval/return_std", returns.std(), global_step)
-            writer.add_scalar("eval/ile", ile(returns), global_step)
+            writer.add_scalar("eval/ile", ile(evaluate(actor, args.env_id, ile_seeds, absorbing)[0]), global_step)
             if not np.isnan(successes).all():
                 writer.add_scalar("eval/task_success", successes.mean(), global_step)
             accuracy = (
@@ -1050,8 +1196,8 @@ if __name__ == "__main__":
     # Final evaluation of the best checkpoint (paper, Sec. 5): 50 episodes from the demonstrations' starts
     actor.load_state_dict(best["actor"])
     video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
-    returns, successes, learner_transitions = evaluate(actor, args.env_id, final_seeds, device, video_folder)
-    random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds)
+    returns, successes, learner_transitions = evaluate(actor, args.env_id, final_seeds, absorbing, video_folder)
+    random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds, absorbing)
     # The best checkpoint's R_phi against the true reward, on a fixed set of transitions: the demonstrations, the
     # random-action episodes and the final evaluation's episodes (README, "Judging the learned reward")
     reward_net.load_state_dict(best["reward_net"])

@@ -268,7 +268,7 @@ class EnsembleLinear(nn.Module):
 class TwinQ(nn.Module):
     """TD3's two critics Q1, Q2 as one ensemble: returns (2, B)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         sizes = [obs_dim + act_dim, *hidden, 1]
         self.layers = nn.ModuleList(EnsembleLinear(2, sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1))
@@ -292,7 +292,7 @@ class TwinQ(nn.Module):
 class Classifier(nn.Module):
     """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. classifier)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.net = mlp([obs_dim + act_dim, *hidden, 1], activation=nn.LeakyReLU)
         self.absorbing = absorbing
@@ -304,7 +304,7 @@ class Classifier(nn.Module):
 class RewardNet(nn.Module):
     """R_phi(s, a) = N(mu, sigma^2): returns (mu, log sigma), two heads on one LeakyReLU trunk."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.hidden, self.absorbing = tuple(hidden), absorbing
         self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
@@ -422,12 +422,18 @@ def reward_loss(
 
 def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner_obs, learner_actions) -> torch.Tensor:
     """E[(||grad_x C_theta(x)|| - 1)^2] at x = eps x_E + (1 - eps) x_L, eps ~ U(0, 1) per pair (Gulrajani et al. 2017,
-    as DAC uses it): C_theta stays smooth between expert and learner pairs, its logits bounded, not free to grow."""
+    as DAC uses it): C_theta stays smooth between expert and learner pairs, its logits bounded, not free to grow.
+    Pairs with s_abs on either side are left out: s_abs is no point of the env's state space, a path to it means
+    nothing, and C_theta stays free to rate it as low as B demands."""
     eps = torch.rand(len(expert_obs), 1, device=expert_obs.device)
     obs = torch.lerp(learner_obs, expert_obs, eps).requires_grad_(True)
     actions = torch.lerp(learner_actions, expert_actions, eps).requires_grad_(True)
     grads = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
-    return (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2).mean()
+    penalty = (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2)
+    if not classifier.absorbing:
+        return penalty.mean()
+    real = (expert_obs[:, -1] == 0) & (learner_obs[:, -1] == 0)
+    return (penalty * real).sum() / real.sum().clamp(min=1)
 
 
 def irl_update(
@@ -659,7 +665,7 @@ def evaluation_seeds(demo_seeds: np.ndarray, args: Args) -> tuple[list[int], lis
 
 
 @torch.no_grad()
-def episode_returns(env_id: str, seeds: list[int], act, absorbing: bool, video_folder: str | None = None):
+def episode_returns(env_id: str, seeds: list[int], act, absorbing: bool = False, video_folder: str | None = None):
     """True undiscounted return of one episode from each reset seed (the action space seeded by it too), with the
     actions act(obs, env), and the episodes' transitions (obs, actions, true rewards); with a video folder, the
     first episode is recorded."""
@@ -686,7 +692,7 @@ def episode_returns(env_id: str, seeds: list[int], act, absorbing: bool, video_f
     return np.array(returns), {k: np.array(v) for k, v in transitions.items()}
 
 
-def evaluate(actor: Actor, env_id: str, seeds: list[int], absorbing: bool, video_folder: str | None = None):
+def evaluate(actor: Actor, env_id: str, seeds: list[int], absorbing: bool = False, video_folder: str | None = None):
     """True return of the deterministic policy, one episode from each reset seed, and its transitions."""
     device = actor.action_scale.device
     return episode_returns(
@@ -698,7 +704,7 @@ def evaluate(actor: Actor, env_id: str, seeds: list[int], absorbing: bool, video
     )
 
 
-def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool):
+def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool = False):
     """True return of uniformly random actions from the same starts (the 0 of the normalized score), and transitions."""
     return episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample(), absorbing)
 
