@@ -494,10 +494,11 @@ def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner
     eps = torch.rand(len(expert_obs), 1, device=expert_obs.device)
     obs = torch.lerp(learner_obs, expert_obs, eps).requires_grad_(True)
     actions = torch.lerp(learner_actions, expert_actions, eps).requires_grad_(True)
-    grads = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
-    penalty = (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2)
+    obs_grad, act_grad = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
     if not classifier.absorbing:
-        return penalty.mean()
+        return (torch.cat([obs_grad, act_grad], -1).norm(dim=-1) - 1.0).pow(2).mean()
+    # the env's own directions only: the indicator is 0 at every interpolate that is kept
+    penalty = (torch.cat([obs_grad[:, :-1], act_grad], -1).norm(dim=-1) - 1.0).pow(2)
     real = (expert_obs[:, -1] == 0) & (learner_obs[:, -1] == 0)
     return (penalty * real).sum() / real.sum().clamp(min=1)
 
@@ -992,7 +993,8 @@ if __name__ == "__main__":
     log_alpha = torch.tensor(math.log(args.alpha), device=device, requires_grad=args.autotune)
     alpha_optimizer = torch.optim.Adam([log_alpha], lr=args.learning_rate)
     target_entropy = -float(act_dim) if args.target_entropy is None else args.target_entropy
-    rb = ReplayBuffer(min(args.buffer_size, args.total_timesteps), obs_dim, act_dim, device)
+    rows = args.total_timesteps * (2 if absorbing else 1)  # with absorbing states, up to one self-loop row per step
+    rb = ReplayBuffer(min(args.buffer_size, rows), obs_dim, act_dim, device)
     classifier = Classifier(obs_dim, act_dim, args.irl_hidden_sizes, absorbing).to(device)
     if args.reward_checkpoint:
         reward_net = frozen_reward

@@ -97,3 +97,12 @@ def assert_same(a, b, where: str = ""):
             assert_same(x, y, f"{where}[{i}]")
     else:
         assert a == b, where
+
+
+def scalars(run_dir: str) -> dict[str, list[float]]:
+    """Every scalar that a run logged to TensorBoard, by tag, in step order."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(run_dir)
+    acc.Reload()
+    return {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}

@@ -39,19 +39,24 @@ def countdown_demos(path: str, kind: str, box: bool, episodes: int = 2) -> str:
     return path
 
 
+def countdown_buffer(script: str, env_id: str, demos: str, flags, steps: int, tmp_path, *extra: str) -> dict:
+    """B after `steps` env steps of `script` on a toy env, read from the run's resume.pt."""
+    run_script(
+        script, "--env-id", env_id, "--expert-data", demos, *flags, "--total-timesteps", str(steps),
+        "--hidden-sizes", "16", "16", "--eval-freq", str(steps), "--eval-episodes", "1", "--final-eval-episodes", "1",
+        "--runs-dir", str(tmp_path / "runs"), *extra, cwd=str(tmp_path), env=TOY_ENV,
+    )  # fmt: skip
+    (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
+    return torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["buffer"]
+
+
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("script", list(LOOPS))
 def test_b_holds_the_real_last_observation_and_terminations_only(script, kind, tmp_path):
     prefix, flags, steps = LOOPS[script]
     env_id = f"toy_envs:Countdown-{prefix}{kind}-v0"
     demos = countdown_demos(str(tmp_path / "demos.npz"), kind, box=bool(prefix))
-    run_script(
-        script, "--env-id", env_id, "--expert-data", demos, *flags, "--total-timesteps", str(steps),
-        "--hidden-sizes", "16", "16", "--eval-freq", str(steps), "--eval-episodes", "1", "--final-eval-episodes", "1",
-        "--runs-dir", str(tmp_path / "runs"), cwd=str(tmp_path), env=TOY_ENV,
-    )  # fmt: skip
-    (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
-    b = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["buffer"]
+    b = countdown_buffer(script, env_id, demos, flags, steps, tmp_path, "--termination", "paper")
     obs, next_obs = b["obs"][:, 0], b["next_obs"][:, 0]
     assert len(obs) == steps
     # s' is the step's own next observation, never the next episode's first one: [t] -> [t + 1], up to [5]
@@ -61,6 +66,31 @@ def test_b_holds_the_real_last_observation_and_terminations_only(script, kind, t
     # terminated marks the step into [5] when the env terminates there; a time limit alone never does
     expected = (next_obs == 5).float() * (kind != "truncates")
     assert torch.equal(b["terminations"], expected)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("script", list(LOOPS))
+def test_b_with_absorbing_states(script, kind, tmp_path):
+    """--termination absorbing (the default): every observation carries the indicator 0; a true termination's s' is
+    s_abs = [0, 1], followed by one self-loop row (s_abs, a_0, s_abs); nothing is marked terminated; a time limit
+    keeps its real s'."""
+    prefix, flags, steps = LOOPS[script]
+    demos = countdown_demos(str(tmp_path / "demos.npz"), kind, box=bool(prefix))
+    b = countdown_buffer(script, f"toy_envs:Countdown-{prefix}{kind}-v0", demos, flags, steps, tmp_path)
+    obs, next_obs, actions = b["obs"], b["next_obs"], b["actions"]
+    s_abs = torch.tensor([0.0, 1.0])
+    real, loops = obs[:, 1] == 0, (obs == s_abs).all(1)
+    assert obs.shape[1] == 2 and bool((real | loops).all()) and int(real.sum()) == steps
+    ends = real & (obs[:, 0] == 4)  # the steps that end an episode, into [5]
+    into_abs = (next_obs == s_abs).all(1)
+    if kind == "truncates":  # no termination: exactly the rows of --termination paper, with the indicator 0
+        assert not loops.any() and not into_abs.any()
+        torch.testing.assert_close(next_obs, torch.stack([obs[:, 0] + 1, torch.zeros(steps)], 1))
+    else:
+        assert torch.equal(into_abs, ends | loops) and int(loops.sum()) == int(ends.sum()) > 0
+        torch.testing.assert_close(next_obs[real & ~ends, 0], obs[real & ~ends, 0] + 1)
+        assert torch.equal(actions[loops], torch.zeros_like(actions[loops]))
+    assert not b["terminations"].any()  # every target bootstraps, V(s_abs) through the self-loop
 
 
 def test_ppo_b_in_a_vector_env_where_only_some_envs_end(tmp_path):
@@ -78,7 +108,7 @@ def test_ppo_b_in_a_vector_env_where_only_some_envs_end(tmp_path):
         "vlbirl_ppo.py", "--env-id", "toy_envs:Countdown-uneven-v0", "--expert-data", demos, "--num-envs", "3",
         "--num-steps", "100", "--update-epochs", "1", "--total-timesteps", "600", "--hidden-sizes", "16", "16",
         "--eval-freq", "600", "--eval-episodes", "1", "--final-eval-episodes", "1", "--runs-dir", str(tmp_path / "runs"),
-        cwd=str(tmp_path), env=TOY_ENV,
+        "--termination", "paper", cwd=str(tmp_path), env=TOY_ENV,
     )  # fmt: skip
     (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
     b = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["buffer"]

@@ -8,8 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, TINY_ENV, error_line, run_script
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from conftest import ROOT, TINY_ENV, error_line, run_script, scalars
 
 import collect_experts
 
@@ -26,12 +25,6 @@ def irl_run(tmp_path, demos: str, *extra: str) -> tuple[str, dict]:
     (run_dir,) = glob.glob(str(runs / "*"))
     with open(os.path.join(run_dir, "summary.json")) as f:
         return run_dir, json.load(f)
-
-
-def scalars(run_dir: str) -> dict[str, list[float]]:
-    acc = EventAccumulator(run_dir)
-    acc.Reload()
-    return {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
 
 # ----- collect_experts.py and the demonstration format -----
@@ -241,18 +234,23 @@ def test_vlbirl_td3_end_to_end(tiny_demos, tmp_path):
 
 
 def test_vlbirl_td3_other_readings_run(tiny_demos, tmp_path):
-    flags = ("--optimality", "reward", "--policy-reward", "sample", "--save-model", "--ignore-terminations")
-    _, summary = irl_run(tmp_path, tiny_demos, *flags)
+    flags = ("--optimality", "reward", "--policy-reward", "sample", "--save-model", "--termination", "ignore")
+    flags += ("--grad-penalty", "10", "--expert-noise", "--mean-penalty", "each")
+    run_dir, summary = irl_run(tmp_path, tiny_demos, *flags)
     assert summary["args"]["optimality"] == "reward" and summary["args"]["policy_reward"] == "sample"
+    assert all(g > 0 for g in scalars(run_dir)["irl/grad_penalty"])
 
 
-def test_ignore_terminations_stores_no_termination_in_b(tiny_demos, tmp_path):
-    """InvertedPendulum's pole falls often in 600 mostly random steps: B marks those steps terminated, unless
-    --ignore-terminations, which bootstraps through them (so stores none)."""
-    for name, flags in (("paper", ()), ("ignore", ("--ignore-terminations",))):
-        run_dir, _ = irl_run(tmp_path / name, tiny_demos, *flags)
+def test_each_termination_handling_in_b(tiny_demos, tmp_path):
+    """InvertedPendulum's pole falls often in 600 mostly random steps: with the paper's handling B marks those steps
+    terminated; `ignore` bootstraps through them (so marks none); `absorbing` marks none either, and holds s_abs."""
+    for name in ("paper", "ignore", "absorbing"):
+        run_dir, _ = irl_run(tmp_path / name, tiny_demos, "--termination", name)
         b = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["buffer"]
         assert (b["terminations"].sum() > 0) == (name == "paper"), name
+        assert b["obs"].shape[1] == (5 if name == "absorbing" else 4), name
+        if name == "absorbing":
+            assert (b["obs"][:, -1] == 1).sum() == (b["next_obs"][:, -1] == 1).sum() / 2 > 0  # each fall, then its loop
 
 
 def test_same_seed_same_results(tiny_demos, tmp_path):

@@ -1,0 +1,270 @@
+"""Absorbing terminal states (--termination absorbing, Kostrikov et al. 2019), the gradient penalty, the mean penalty
+variants, --paper-exact and the evaluation seeds, in the three VLB-IRL scripts, against hand-worked examples."""
+
+import copy
+import glob
+import os
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from conftest import ROOT, run_script, scalars
+
+import vlbirl_ppo
+import vlbirl_sac_assistive
+import vlbirl_td3
+
+SCRIPTS = [vlbirl_td3, vlbirl_sac_assistive, vlbirl_ppo]
+IDS = ["td3", "sac", "ppo"]
+TOY_ENV = {"PYTHONPATH": os.path.join(ROOT, "tests")}
+
+
+def demos_with_one_termination() -> dict[str, np.ndarray]:
+    """Two episodes of 2 steps, 1-d observations: the first ends by termination, the second by a time limit."""
+    return dict(
+        obs=np.array([[1.0], [2.0], [5.0], [6.0]], np.float32),
+        actions=np.array([[0.1], [0.2], [0.5], [0.6]], np.float32),
+        next_obs=np.array([[2.0], [3.0], [6.0], [7.0]], np.float32),
+        terminations=np.array([False, True, False, False]),
+    )
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_expert_transitions_with_absorbing_states_by_hand(v):
+    demos = demos_with_one_termination()
+    demos.update(obs=v.with_indicator(demos["obs"]), next_obs=v.with_indicator(demos["next_obs"]))
+    out = v.expert_transitions(demos, "absorbing")
+    s_abs = [0.0, 1.0]
+    np.testing.assert_array_equal(out["obs"], [[1, 0], [2, 0], s_abs, [5, 0], [6, 0]])
+    np.testing.assert_array_equal(out["next_obs"], [[2, 0], s_abs, s_abs, [6, 0], [7, 0]])
+    np.testing.assert_array_equal(out["actions"], demos["actions"][[0, 1, 0, 2, 3]] * [[1], [1], [0], [1], [1]])
+    np.testing.assert_array_equal(out["terminations"], [False] * 5)  # every target bootstraps
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_expert_transitions_paper_and_ignore_by_hand(v):
+    demos = demos_with_one_termination()
+    paper, ignore = v.expert_transitions(demos, "paper"), v.expert_transitions(demos, "ignore")
+    for out in (paper, ignore):
+        np.testing.assert_array_equal(out["obs"], demos["obs"])
+        np.testing.assert_array_equal(out["next_obs"], demos["next_obs"])
+    np.testing.assert_array_equal(paper["terminations"], [False, True, False, False])
+    np.testing.assert_array_equal(ignore["terminations"], [False] * 4)
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_the_indicator_and_the_absorbing_state(v):
+    np.testing.assert_array_equal(v.with_indicator(np.array([[3.0, 4.0]])), [[3.0, 4.0, 0.0]])
+    np.testing.assert_array_equal(v.absorbing_state(3), [0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_every_net_ignores_the_action_at_the_absorbing_state_only(v):
+    torch.manual_seed(0)
+    nets = [v.Classifier(3, 2, (8,), absorbing=True), v.RewardNet(3, 2, (8,), absorbing=True)]
+    if hasattr(v, "TwinQ"):
+        nets.append(v.TwinQ(3, 2, (8,), absorbing=True))
+    s_abs = torch.tensor([[0.0, 0.0, 1.0]]).expand(4, -1)
+    real = torch.tensor([[0.3, -0.2, 0.0]]).expand(4, -1)
+    actions = torch.randn(4, 2)
+    for net in nets:
+        at_abs = net(s_abs, actions)
+        at_abs = at_abs[0] if isinstance(at_abs, tuple) else at_abs
+        assert torch.allclose(at_abs, at_abs[..., :1].expand_as(at_abs)), type(net).__name__  # one value, any action
+        at_real = net(real, actions)
+        at_real = at_real[0] if isinstance(at_real, tuple) else at_real
+        assert not torch.allclose(at_real, at_real[..., :1].expand_as(at_real)), type(net).__name__
+
+
+def test_td3_target_bootstraps_from_the_absorbing_state():
+    """(s, a, s_abs), not terminated: r + gamma Q'(s_abs, a_0), whatever action the target policy proposes there."""
+    v = vlbirl_td3
+    torch.manual_seed(0)
+    reward_net, qf = v.RewardNet(3, 1, (8,), absorbing=True), v.TwinQ(3, 1, (8,), absorbing=True)
+    actor = v.Actor(3, 1, (8,), -np.ones(1), np.ones(1))
+    obs, actions = torch.tensor([[0.5, 0.1, 0.0]]), torch.tensor([[0.3]])
+    s_abs = torch.tensor([[0.0, 0.0, 1.0]])
+    args = SimpleNamespace(policy_reward="mean", policy_noise=0.2, noise_clip=0.5, gamma=0.9)
+    target = v.td3_target(reward_net, actor, qf, obs, actions, s_abs, torch.zeros(1), args)
+    with torch.no_grad():
+        expected = reward_net(obs, actions)[0] + 0.9 * qf(s_abs, torch.zeros(1, 1)).min(0).values
+    torch.testing.assert_close(target, expected)
+
+
+def test_sac_soft_value_at_the_absorbing_state_has_no_entropy_term():
+    v = vlbirl_sac_assistive
+    torch.manual_seed(0)
+    actor = v.Actor(3, 2, (8,), -np.ones(2), np.ones(2))
+    qf = v.TwinQ(3, 2, (8,), absorbing=True)
+    s_abs = torch.tensor([[0.0, 0.0, 1.0]])
+    with torch.no_grad():
+        value = v.soft_value(actor, qf, s_abs, torch.tensor(5.0))
+        expected = qf(s_abs, torch.zeros(1, 2)).min(0).values
+    torch.testing.assert_close(value, expected)
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_gradient_penalty_of_a_linear_classifier_is_its_closed_form(v):
+    """C(x) = w.x + b has gradient w everywhere: the penalty is (||w|| - 1)^2 at every interpolate."""
+    torch.manual_seed(0)
+    classifier = v.Classifier(3, 2, ())
+    (linear,) = [m for m in classifier.modules() if isinstance(m, torch.nn.Linear)]
+    e_obs, e_act, l_obs, l_act = torch.randn(16, 3), torch.randn(16, 2), torch.randn(16, 3), torch.randn(16, 2)
+    penalty = v.gradient_penalty(classifier, e_obs, e_act, l_obs, l_act)
+    torch.testing.assert_close(penalty, (linear.weight.norm() - 1.0).pow(2))
+    penalty.backward()  # it trains C_theta: its gradient reaches the weights
+    assert linear.weight.grad is not None and linear.weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_gradient_penalty_leaves_out_pairs_with_the_absorbing_state(v):
+    torch.manual_seed(0)
+    classifier = v.Classifier(3, 1, (8,), absorbing=True)
+    e_obs, e_act, l_act = torch.randn(8, 3), torch.randn(8, 1), torch.randn(8, 1)
+    e_obs[:, -1] = 0.0
+    l_obs = torch.randn(8, 3)
+    l_obs[:, -1] = 0.0
+    l_obs[4:] = torch.tensor([0.0, 0.0, 1.0])  # half the learner rows are s_abs
+    torch.manual_seed(1)
+    mixed = v.gradient_penalty(classifier, e_obs, e_act, l_obs, l_act)
+    torch.manual_seed(1)
+    real_only = v.gradient_penalty(classifier, e_obs[:4], e_act[:4], l_obs[:4], l_act[:4])
+    torch.testing.assert_close(mixed, real_only)
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_the_two_mean_penalties_by_their_closed_forms(v):
+    torch.manual_seed(0)
+    reward_net = v.RewardNet(3, 2, (8,))
+    obs, act, zeros = torch.randn(32, 3), torch.randn(32, 2), torch.zeros(32)
+    p_logits = torch.randn(32)
+
+    def loss(coef: float, kind: str) -> torch.Tensor:
+        torch.manual_seed(3)
+        return v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", coef, kind)[0]
+
+    mu = reward_net(obs, act)[0]
+    torch.testing.assert_close(loss(0.5, "mean") - loss(0.0, "mean"), 0.5 * mu.mean().pow(2))
+    torch.testing.assert_close(loss(0.5, "each") - loss(0.0, "each"), 0.5 * mu.pow(2).mean())
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_selection_seeds_are_apart_from_the_final_ones(v):
+    demo_seeds = np.array([10_003, 10_000, 10_001])  # a user's file need not be in order
+    args = SimpleNamespace(final_eval_episodes=50, eval_episodes=10)
+    final, selection, ile = v.evaluation_seeds(demo_seeds, args)
+    assert final[:3] == [10_003, 10_000, 10_001] and len(final) == len(set(final)) == 50  # the demos' starts first
+    assert len(selection) == 10 and not set(selection) & set(final)
+    assert ile == [10_003, 10_000, 10_001]  # the periodic ILE compares the demonstrations' own starts
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+def test_paper_exact_sets_the_papers_objective_and_handling(v):
+    args = v.resolve_defaults(v.Args(env_id="Hopper-v4", paper_exact=True, mean_coef=0.5, grad_penalty=3.0))
+    assert args.termination == "paper" and args.mean_coef == 0.0 and args.grad_penalty == 0.0
+    assert getattr(args, "expert_noise", False) is False
+    defaults = v.resolve_defaults(v.Args(env_id="Hopper-v4"))
+    assert defaults.termination == "absorbing"
+
+
+def pad_indicator(src: torch.nn.Module, dst: torch.nn.Module, at: int):
+    """dst, with one more input (at index `at`), takes src's weights and a zero weight for the new input. The first
+    layer's weight is the one that differs: (out, in) in nn.Linear and (n, in, out) in EnsembleLinear, dim 1 both."""
+    with torch.no_grad():
+        for p_src, p_dst in zip(src.parameters(), dst.parameters(), strict=True):
+            if p_src.shape != p_dst.shape:
+                zero = torch.zeros_like(p_src.narrow(1, 0, 1))
+                p_src = torch.cat([p_src.narrow(1, 0, at), zero, p_src.narrow(1, at, p_src.shape[1] - at)], 1)
+            p_dst.copy_(p_src)
+
+
+def test_absorbing_is_a_no_op_where_nothing_terminates():
+    """An env without terminations (HalfCheetah): with the same weights, one classifier, reward and TD3 step of
+    --termination absorbing (the indicator column all 0) gives the losses and targets of --termination paper."""
+    v = vlbirl_td3
+    torch.manual_seed(0)
+    obs_dim, act_dim = 3, 2
+    paper = dict(
+        classifier=v.Classifier(obs_dim, act_dim, (8,)),
+        reward_net=v.RewardNet(obs_dim, act_dim, (8,)),
+        qf=v.TwinQ(obs_dim, act_dim, (8,)),
+    )
+    absorbing = dict(
+        classifier=v.Classifier(obs_dim + 1, act_dim, (8,), absorbing=True),
+        reward_net=v.RewardNet(obs_dim + 1, act_dim, (8,), absorbing=True),
+        qf=v.TwinQ(obs_dim + 1, act_dim, (8,), absorbing=True),
+    )
+    for k in paper:
+        pad_indicator(paper[k], absorbing[k], obs_dim)
+    actor = v.Actor(obs_dim, act_dim, (8,), -np.ones(act_dim), np.ones(act_dim))
+    wide_actor = v.Actor(obs_dim + 1, act_dim, (8,), -np.ones(act_dim), np.ones(act_dim))
+    pad_indicator(actor, wide_actor, obs_dim)
+    g = torch.Generator().manual_seed(1)
+    e = [torch.randn(32, obs_dim, generator=g), torch.rand(32, act_dim, generator=g), torch.randn(32, obs_dim, generator=g)]
+    lb = [torch.randn(32, obs_dim, generator=g), torch.rand(32, act_dim, generator=g), torch.randn(32, obs_dim, generator=g)]
+
+    def wide(x):
+        return torch.as_tensor(v.with_indicator(x.numpy()))
+
+    args = SimpleNamespace(gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.1, mean_penalty="mean")
+    args.grad_penalty, args.policy_reward, args.policy_noise, args.noise_clip = 10.0, "mean", 0.2, 0.5
+    results = {}
+    for name, nets, act_net, f in (("paper", paper, actor, lambda x: x), ("absorbing", absorbing, wide_actor, wide)):
+        opts = [torch.optim.Adam(nets[k].parameters(), lr=1e-2) for k in ("classifier", "reward_net")]
+        qf = nets["qf"]
+        torch.manual_seed(5)
+        info = v.irl_update(
+            nets["classifier"], nets["reward_net"], *opts, lambda o, qf=qf, a=act_net: qf(o, a(o)).min(0).values,
+            (f(e[0]), e[1], f(e[2]), torch.zeros(32)), (f(lb[0]), lb[1], f(lb[2]), torch.zeros(32)), args,
+        )  # fmt: skip
+        target = v.td3_target(nets["reward_net"], act_net, qf, f(lb[0]), lb[1], f(lb[2]), torch.zeros(32), args)
+        results[name] = {**{k: x for k, x in info.items() if k != "learner_mu"}, "target": target}
+        results[name]["reward_after"] = nets["reward_net"](f(e[0]), e[1])[0].detach()
+    for key, value in results["paper"].items():
+        torch.testing.assert_close(results["absorbing"][key], value, msg=key)
+
+
+@pytest.mark.parametrize("script", ["vlbirl_td3.py", "vlbirl_ppo.py"])
+def test_absorbing_figures_are_logged(script, tmp_path):
+    """R_phi, C_theta and V at s_abs and the learner's episode length, once an iteration; in PPO, V(s_abs) is the
+    absorbing state's exact value R_phi(s_abs, a_0) / (1 - gamma)."""
+    box = script == "vlbirl_td3.py"
+    t = np.tile(np.arange(5), 2)
+    demos = str(tmp_path / "demos.npz")
+    np.savez(
+        demos, obs=t[:, None].astype(np.float32), next_obs=(t + 1)[:, None].astype(np.float32),
+        actions=np.zeros((10, 1), np.float32) if box else np.zeros(10, np.int64), rewards=np.ones(10, np.float32),
+        terminations=t == 4, truncations=np.zeros(10, bool), episode_returns=np.full(2, 5.0),
+        episode_lengths=np.full(2, 5), episode_seeds=np.arange(2) + 10_000,
+    )  # fmt: skip
+    flags = ("--rollout-steps", "250", "--gradient-steps", "5", "--learning-starts", "250") if box else ("--num-envs", "1", "--num-steps", "250")
+    run_script(
+        script, "--env-id", f"toy_envs:Countdown-{'box-' if box else ''}terminates-v0", "--expert-data", demos, *flags,
+        "--total-timesteps", "750", "--hidden-sizes", "16", "16", "--eval-freq", "750", "--eval-episodes", "1",
+        "--final-eval-episodes", "1", "--gamma", "0.9", "--runs-dir", str(tmp_path / "runs"), cwd=str(tmp_path),
+        env=TOY_ENV,
+    )  # fmt: skip
+    (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
+    logged = scalars(run_dir)
+    for tag in ("irl/reward_absorbing", "irl/classifier_logit_absorbing", "irl/value_absorbing", "irl/learner_episode_length"):
+        assert len(logged[tag]) >= 2 and all(np.isfinite(logged[tag])), tag
+    assert all(x == 5 for x in logged["irl/learner_episode_length"])  # Countdown always lasts 5 steps
+    if not box:
+        np.testing.assert_allclose(logged["irl/value_absorbing"], np.array(logged["irl/reward_absorbing"]) / 0.1, rtol=1e-4)
+
+
+def test_reward_transfer_needs_the_same_termination(tmp_path):
+    """A reward learned with absorbing states takes the indicator as an input: a run with another handling is told."""
+    v = vlbirl_td3
+    ckpt = tmp_path / "best.pt"
+    net = v.RewardNet(5, 1, (8,), absorbing=True)
+    torch.save(
+        {"reward_net": net.state_dict(), "args": {"env_id": "X-v0", "termination": "absorbing", "irl_hidden_sizes": [8]}}, ckpt
+    )
+    args = copy.copy(v.Args(env_id="X-v0", termination="paper"))
+    with pytest.raises(ValueError, match="--termination absorbing"):
+        v.load_reward_net(str(ckpt), args, 4, 1, torch.device("cpu"))
+    args.termination = "absorbing"
+    loaded = v.load_reward_net(str(ckpt), args, 5, 1, torch.device("cpu"))
+    assert loaded.absorbing and not any(p.requires_grad for p in loaded.parameters())
