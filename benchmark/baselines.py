@@ -106,9 +106,9 @@ class Args:
     eval_freq: int = 10_000
     """evaluate the deterministic policy on the true reward every this many env steps (bc: every epoch)"""
     eval_episodes: int = 10
-    """episodes per periodic evaluation (from the first demonstration episodes' reset seeds)"""
+    """episodes per periodic evaluation, which picks the best checkpoint on starts that the final one never uses"""
     final_eval_episodes: int = 50
-    """episodes of the final evaluation of the best checkpoint"""
+    """episodes of the final evaluation of the best checkpoint (from the demonstrations' starts first)"""
 
 
 def fail(message: str):
@@ -146,6 +146,19 @@ def make_venv(env_id: str, num_envs: int, seed: int) -> "DummyVecEnv":
     venv = DummyVecEnv([lambda: Monitor(gym.make(env_id)) for _ in range(num_envs)])
     venv.seed(seed)
     return venv
+
+
+def evaluation_seeds(demo_seeds: np.ndarray, args) -> tuple[list[int], list[int], list[int]]:
+    """Reset seeds of the final evaluation (the demonstrations' starts, so that ILE compares the same starts, then fresh
+    seeds), of the periodic evaluation that picks the best checkpoint (the seeds after those: never a final start,
+    so the final figure is not the selection's), and of the periodic ILE (demonstration starts; logged, never used
+    to select)."""
+    demo_seeds = [int(s) for s in demo_seeds]
+    final = demo_seeds[: args.final_eval_episodes]
+    fresh = max(demo_seeds) + 1
+    final += list(range(fresh, fresh + args.final_eval_episodes - len(final)))
+    first = max(final) + 1
+    return final, list(range(first, first + args.eval_episodes)), demo_seeds[: args.eval_episodes]
 
 
 @torch.no_grad()
@@ -232,11 +245,8 @@ if __name__ == "__main__":
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
     quiet_logger = imitation_logger.configure(os.path.join(run_dir, "imitation"), format_strs=[])
 
-    # the VLB-IRL scripts' evaluation starts: the demonstrations' reset seeds, then fresh ones
-    demo_seeds = [int(s) for s in data["episode_seeds"]]
-    final_seeds = demo_seeds[: args.final_eval_episodes]
-    final_seeds += list(range(max(demo_seeds) + 1, max(demo_seeds) + 1 + args.final_eval_episodes - len(final_seeds)))
-    eval_seeds = final_seeds[: args.eval_episodes]
+    # the VLB-IRL scripts' evaluation starts: selection apart from the final evaluation, ILE on the demos' starts
+    final_seeds, selection_seeds, ile_seeds = evaluation_seeds(data["episode_seeds"], args)
     expert_returns = data["episode_returns"].astype(np.float64)
 
     def ile(returns: np.ndarray) -> float:
@@ -295,10 +305,10 @@ if __name__ == "__main__":
 
     def evaluate_now(step: int):
         global best_return, best_state, best_step
-        returns, _ = episode_returns(args.env_id, eval_seeds, act)
+        returns, _ = episode_returns(args.env_id, selection_seeds, act)
         writer.add_scalar("eval/return_mean", returns.mean(), step)
         writer.add_scalar("eval/return_std", returns.std(), step)
-        writer.add_scalar("eval/ile", ile(returns), step)
+        writer.add_scalar("eval/ile", ile(episode_returns(args.env_id, ile_seeds, act)[0]), step)
         print(f"step {step:>8d}  eval return {returns.mean():9.2f} +- {returns.std():7.2f}", flush=True)
         if returns.mean() > best_return:
             best_return, best_state, best_step = float(returns.mean()), copy.deepcopy(policy.state_dict()), step

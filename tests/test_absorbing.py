@@ -238,7 +238,11 @@ def test_absorbing_figures_are_logged(script, tmp_path):
         terminations=t == 4, truncations=np.zeros(10, bool), episode_returns=np.full(2, 5.0),
         episode_lengths=np.full(2, 5), episode_seeds=np.arange(2) + 10_000,
     )  # fmt: skip
-    flags = ("--rollout-steps", "250", "--gradient-steps", "5", "--learning-starts", "250") if box else ("--num-envs", "1", "--num-steps", "250")
+    flags = (
+        ("--rollout-steps", "250", "--gradient-steps", "5", "--learning-starts", "250")
+        if box
+        else ("--num-envs", "1", "--num-steps", "250")
+    )
     run_script(
         script, "--env-id", f"toy_envs:Countdown-{'box-' if box else ''}terminates-v0", "--expert-data", demos, *flags,
         "--total-timesteps", "750", "--hidden-sizes", "16", "16", "--eval-freq", "750", "--eval-episodes", "1",

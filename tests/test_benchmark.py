@@ -5,6 +5,7 @@ import importlib.util
 import json
 import os
 import sys
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -37,6 +38,17 @@ TINY_BASELINE = (
 
 
 # ----- benchmark/baselines.py -----
+
+
+def test_baselines_choose_and_test_on_the_seeds_of_the_vlbirl_scripts():
+    import vlbirl_td3
+
+    args = SimpleNamespace(final_eval_episodes=50, eval_episodes=10)
+    demo_seeds = np.arange(25) + 10_000
+    final, selection, ile = baselines.evaluation_seeds(demo_seeds, args)
+    assert (final, selection, ile) == vlbirl_td3.evaluation_seeds(demo_seeds, args)
+    assert not set(selection) & set(final)
+
 
 needs_imitation = pytest.mark.skipif(
     baselines.MISSING is not None, reason=f"imitation is not installed (requirements-imitation.txt): {baselines.MISSING}"
