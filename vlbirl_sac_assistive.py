@@ -489,16 +489,15 @@ def reward_loss(
 def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner_obs, learner_actions) -> torch.Tensor:
     """E[(||grad_x C_theta(x)|| - 1)^2] at x = eps x_E + (1 - eps) x_L, eps ~ U(0, 1) per pair (Gulrajani et al. 2017,
     as DAC uses it): C_theta stays smooth between expert and learner pairs, its logits bounded, not free to grow.
-    Pairs with s_abs on either side are left out: s_abs is no point of the env's state space, a path to it means
-    nothing, and C_theta stays free to rate it as low as B demands."""
+    Pairs with s_abs on either side are left out: s_abs is no point of the env's state space, and a path to it means
+    nothing."""
     eps = torch.rand(len(expert_obs), 1, device=expert_obs.device)
     obs = torch.lerp(learner_obs, expert_obs, eps).requires_grad_(True)
     actions = torch.lerp(learner_actions, expert_actions, eps).requires_grad_(True)
-    obs_grad, act_grad = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
+    grads = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
+    penalty = (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2)
     if not classifier.absorbing:
-        return (torch.cat([obs_grad, act_grad], -1).norm(dim=-1) - 1.0).pow(2).mean()
-    # the env's own directions only: the indicator is 0 at every interpolate that is kept
-    penalty = (torch.cat([obs_grad[:, :-1], act_grad], -1).norm(dim=-1) - 1.0).pow(2)
+        return penalty.mean()
     real = (expert_obs[:, -1] == 0) & (learner_obs[:, -1] == 0)
     return (penalty * real).sum() / real.sum().clamp(min=1)
 

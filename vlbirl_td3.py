@@ -223,13 +223,17 @@ def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[s
     )
 
 
-def state_action(obs: torch.Tensor, actions: torch.Tensor, absorbing: bool) -> torch.Tensor:
-    """(s, a), the input of critics, classifier and reward net. With absorbing states the action is zeroed at s_abs:
-    s_abs loops to itself whatever is done there, so it has one action a_0, and no net depends on a policy's action
-    there."""
-    if absorbing:
-        actions = actions * (1.0 - obs[..., -1:])
-    return torch.cat([obs, actions], -1)
+def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
+    """The observation as the networks read it: with absorbing states, without the indicator, which only says where
+    a net's output gives way to the absorbing state's own parameter (see `absorbing_parameter`)."""
+    return obs[..., :-1] if absorbing else obs
+
+
+def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
+    """The output of a (s, a) network at s_abs: s_abs is one state with one action, so its classifier logit, reward
+    and Q values are parameters of their own, which no real state, no generalisation across states and no gradient
+    penalty constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
+    return nn.Parameter(torch.zeros(shape)) if absorbing else None
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -242,14 +246,15 @@ def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
 class Actor(nn.Module):
     """pi_psi: deterministic policy a = scale * tanh(f(s)) + bias, bounded to the action box."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], low: np.ndarray, high: np.ndarray):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], low, high, absorbing: bool = False):
         super().__init__()
-        self.net = mlp([obs_dim, *hidden, act_dim])
+        self.absorbing = absorbing
+        self.net = mlp([obs_dim - absorbing, *hidden, act_dim])
         self.register_buffer("action_scale", torch.as_tensor((high - low) / 2.0, dtype=torch.float32))
         self.register_buffer("action_bias", torch.as_tensor((high + low) / 2.0, dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.net(obs)) * self.action_scale + self.action_bias
+        return torch.tanh(self.net(env_features(obs, self.absorbing))) * self.action_scale + self.action_bias
 
 
 class EnsembleLinear(nn.Module):
@@ -270,23 +275,25 @@ class TwinQ(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
-        sizes = [obs_dim + act_dim, *hidden, 1]
+        sizes = [obs_dim - absorbing + act_dim, *hidden, 1]
         self.layers = nn.ModuleList(EnsembleLinear(2, sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1))
-        self.absorbing = absorbing
+        self.absorbing, self.q_absorbing = absorbing, absorbing_parameter((2, 1), absorbing)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        x = state_action(obs, act, self.absorbing).expand(2, -1, -1)
+        x = torch.cat([env_features(obs, self.absorbing), act], -1).expand(2, -1, -1)
         for layer in self.layers[:-1]:
             x = layer(x).relu_()  # in place: the same values, and ~15% faster updates than F.relu's new tensor
-        return self.layers[-1](x).squeeze(-1)
+        q = self.layers[-1](x).squeeze(-1)
+        return torch.where(obs[:, -1] == 1, self.q_absorbing, q) if self.absorbing else q
 
     def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Q1 alone, its weights held fixed: the actor's loss needs nothing else (half the FLOPs of both critics)."""
-        x = state_action(obs, act, self.absorbing)
+        x = torch.cat([env_features(obs, self.absorbing), act], -1)
         for i, layer in enumerate(self.layers):
             x = torch.addmm(layer.bias[0].detach(), x, layer.weight[0].detach())
             x = x.relu_() if i < len(self.layers) - 1 else x
-        return x.squeeze(-1)
+        q = x.squeeze(-1)
+        return torch.where(obs[:, -1] == 1, self.q_absorbing[0].detach(), q) if self.absorbing else q
 
 
 class Classifier(nn.Module):
@@ -294,11 +301,12 @@ class Classifier(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
-        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation=nn.LeakyReLU)
-        self.absorbing = absorbing
+        self.net = mlp([obs_dim - absorbing + act_dim, *hidden, 1], activation=nn.LeakyReLU)
+        self.absorbing, self.logit_absorbing = absorbing, absorbing_parameter((), absorbing)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        return self.net(state_action(obs, act, self.absorbing)).squeeze(-1)
+        logits = self.net(torch.cat([env_features(obs, self.absorbing), act], -1)).squeeze(-1)
+        return torch.where(obs[..., -1] == 1, self.logit_absorbing, logits) if self.absorbing else logits
 
 
 class RewardNet(nn.Module):
@@ -307,11 +315,15 @@ class RewardNet(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.hidden, self.absorbing = tuple(hidden), absorbing
-        self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
+        self.trunk = nn.Sequential(mlp([obs_dim - absorbing + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
+        self.out_absorbing = absorbing_parameter((2,), absorbing)  # mu, log sigma at s_abs
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu, log_sigma = self.head(self.trunk(state_action(obs, act, self.absorbing))).unbind(-1)
+        out = self.head(self.trunk(torch.cat([env_features(obs, self.absorbing), act], -1)))
+        if self.absorbing:
+            out = torch.where(obs[..., -1:] == 1, self.out_absorbing, out)
+        mu, log_sigma = out.unbind(-1)
         return mu, log_sigma.clamp(-10.0, 2.0)
 
     def sample(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -423,16 +435,15 @@ def reward_loss(
 def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner_obs, learner_actions) -> torch.Tensor:
     """E[(||grad_x C_theta(x)|| - 1)^2] at x = eps x_E + (1 - eps) x_L, eps ~ U(0, 1) per pair (Gulrajani et al. 2017,
     as DAC uses it): C_theta stays smooth between expert and learner pairs, its logits bounded, not free to grow.
-    Pairs with s_abs on either side are left out: s_abs is no point of the env's state space, a path to it means
-    nothing, and C_theta stays free to rate it as low as B demands."""
+    Pairs with s_abs on either side are left out: s_abs is no point of the env's state space, and a path to it means
+    nothing."""
     eps = torch.rand(len(expert_obs), 1, device=expert_obs.device)
     obs = torch.lerp(learner_obs, expert_obs, eps).requires_grad_(True)
     actions = torch.lerp(learner_actions, expert_actions, eps).requires_grad_(True)
-    obs_grad, act_grad = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
+    grads = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)
+    penalty = (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2)
     if not classifier.absorbing:
-        return (torch.cat([obs_grad, act_grad], -1).norm(dim=-1) - 1.0).pow(2).mean()
-    # the env's own directions only: the indicator is 0 at every interpolate that is kept
-    penalty = (torch.cat([obs_grad[:, :-1], act_grad], -1).norm(dim=-1) - 1.0).pow(2)
+        return penalty.mean()
     real = (expert_obs[:, -1] == 0) & (learner_obs[:, -1] == 0)
     return (penalty * real).sum() / real.sum().clamp(min=1)
 
@@ -883,7 +894,7 @@ if __name__ == "__main__":
     action_low, action_high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
 
     # Algorithm 1, line 1: initialise the learner policy, the buffer B, the classifier and the reward function
-    actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
+    actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high, absorbing).to(device)
     qf = TwinQ(obs_dim, act_dim, args.hidden_sizes, absorbing).to(device)
     actor_target, qf_target = copy.deepcopy(actor), copy.deepcopy(qf)
     actor_optimizer = torch.optim.Adam(actor.parameters(), lr=args.learning_rate, fused=True)  # fused: one kernel, +6%
