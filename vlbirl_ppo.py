@@ -214,13 +214,17 @@ def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[s
     )
 
 
-def state_action(obs: torch.Tensor, actions: torch.Tensor, absorbing: bool) -> torch.Tensor:
-    """(s, a), the input of critics, classifier and reward net. With absorbing states the action is zeroed at s_abs:
-    s_abs loops to itself whatever is done there, so it has one action a_0, and no net depends on a policy's action
-    there."""
-    if absorbing:
-        actions = actions * (1.0 - obs[..., -1:])
-    return torch.cat([obs, actions], -1)
+def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
+    """The observation as the networks read it: with absorbing states, without the indicator, which only says where
+    a net's output gives way to the absorbing state's own parameter (see `absorbing_parameter`)."""
+    return obs[..., :-1] if absorbing else obs
+
+
+def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
+    """The output of a (s, a) network at s_abs: s_abs is one state with one action, so its classifier logit, reward
+    and Q values are parameters of their own, which no real state, no generalisation across states and no gradient
+    penalty constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
+    return nn.Parameter(torch.zeros(shape)) if absorbing else None
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -233,21 +237,22 @@ def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
 class Agent(nn.Module):
     """pi_psi and its critic V: PPO's categorical policy and value networks (Tanh MLPs)."""
 
-    def __init__(self, obs_dim: int, n_actions: int, hidden: tuple[int, ...]):
+    def __init__(self, obs_dim: int, n_actions: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
-        self.actor = mlp([obs_dim, *hidden, n_actions], activation=nn.Tanh)
-        self.critic = mlp([obs_dim, *hidden, 1], activation=nn.Tanh)
+        self.absorbing = absorbing
+        self.actor = mlp([obs_dim - absorbing, *hidden, n_actions], activation=nn.Tanh)
+        self.critic = mlp([obs_dim - absorbing, *hidden, 1], activation=nn.Tanh)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        """V(s), the V of Eq. advantage_optimality."""
-        return self.critic(obs).squeeze(-1)
+        """V(s), the V of Eq. advantage_optimality (at s_abs, see `value` in the loop)."""
+        return self.critic(env_features(obs, self.absorbing)).squeeze(-1)
 
     def dist(self, obs: torch.Tensor) -> torch.distributions.Categorical:
-        return torch.distributions.Categorical(logits=self.actor(obs))
+        return torch.distributions.Categorical(logits=self.actor(env_features(obs, self.absorbing)))
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """The deterministic action of evaluation: the most likely one."""
-        return self.actor(obs).argmax(-1)
+        return self.actor(env_features(obs, self.absorbing)).argmax(-1)
 
 
 class Classifier(nn.Module):
@@ -255,11 +260,12 @@ class Classifier(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
-        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation=nn.LeakyReLU)
-        self.absorbing = absorbing
+        self.net = mlp([obs_dim - absorbing + act_dim, *hidden, 1], activation=nn.LeakyReLU)
+        self.absorbing, self.logit_absorbing = absorbing, absorbing_parameter((), absorbing)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        return self.net(state_action(obs, act, self.absorbing)).squeeze(-1)
+        logits = self.net(torch.cat([env_features(obs, self.absorbing), act], -1)).squeeze(-1)
+        return torch.where(obs[..., -1] == 1, self.logit_absorbing, logits) if self.absorbing else logits
 
 
 class RewardNet(nn.Module):
@@ -268,11 +274,15 @@ class RewardNet(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.hidden, self.absorbing = tuple(hidden), absorbing
-        self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
+        self.trunk = nn.Sequential(mlp([obs_dim - absorbing + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
+        self.out_absorbing = absorbing_parameter((2,), absorbing)  # mu, log sigma at s_abs
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu, log_sigma = self.head(self.trunk(state_action(obs, act, self.absorbing))).unbind(-1)
+        out = self.head(self.trunk(torch.cat([env_features(obs, self.absorbing), act], -1)))
+        if self.absorbing:
+            out = torch.where(obs[..., -1:] == 1, self.out_absorbing, out)
+        mu, log_sigma = out.unbind(-1)
         return mu, log_sigma.clamp(-10.0, 2.0)
 
     def sample(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -875,7 +885,7 @@ if __name__ == "__main__":
     envs = make_env(args.env_id, args.num_envs, args.seed, absorbing)
 
     # Algorithm 1, line 1: initialise the learner policy, the buffer B, the classifier and the reward function
-    agent = Agent(obs_dim, n_actions, args.hidden_sizes).to(device)
+    agent = Agent(obs_dim, n_actions, args.hidden_sizes, absorbing).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
     rb = RolloutFIFO(args.buffer_size, obs_dim, n_actions, device)
     classifier = Classifier(obs_dim, n_actions, args.irl_hidden_sizes, absorbing).to(device)
@@ -894,7 +904,7 @@ if __name__ == "__main__":
     expert["actions"] = one_hot(torch.as_tensor(expert_data["actions"], device=device), n_actions)
     num_expert = len(expert["obs"])
     s_abs = torch.as_tensor(absorbing_state(obs_dim), device=device)
-    a_0 = torch.zeros(n_actions, device=device)  # the absorbing state's one action (the nets zero any action there)
+    a_0 = torch.zeros(n_actions, device=device)  # the absorbing state's one action (the nets read none there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
         """V(s), PPO's critic, the V of Eq. advantage_optimality and of GAE. At s_abs, which no rollout visits and

@@ -283,13 +283,17 @@ def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[s
     )
 
 
-def state_action(obs: torch.Tensor, actions: torch.Tensor, absorbing: bool) -> torch.Tensor:
-    """(s, a), the input of critics, classifier and reward net. With absorbing states the action is zeroed at s_abs:
-    s_abs loops to itself whatever is done there, so it has one action a_0, and no net depends on a policy's action
-    there."""
-    if absorbing:
-        actions = actions * (1.0 - obs[..., -1:])
-    return torch.cat([obs, actions], -1)
+def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
+    """The observation as the networks read it: with absorbing states, without the indicator, which only says where
+    a net's output gives way to the absorbing state's own parameter (see `absorbing_parameter`)."""
+    return obs[..., :-1] if absorbing else obs
+
+
+def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
+    """The output of a (s, a) network at s_abs: s_abs is one state with one action, so its classifier logit, reward
+    and Q values are parameters of their own, which no real state, no generalisation across states and no gradient
+    penalty constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
+    return nn.Parameter(torch.zeros(shape)) if absorbing else None
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -303,21 +307,22 @@ class Actor(nn.Module):
     """pi_psi: squashed Gaussian policy a = scale * tanh(u) + bias, u ~ N(m(s), s(s)^2), bounded to the action box.
     Called, it gives the deterministic action scale * tanh(m(s)) + bias (evaluation, demonstrations)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], low: np.ndarray, high: np.ndarray):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], low, high, absorbing: bool = False):
         super().__init__()
-        self.trunk = nn.Sequential(mlp([obs_dim, *hidden]), nn.ReLU())
+        self.absorbing = absorbing
+        self.trunk = nn.Sequential(mlp([obs_dim - absorbing, *hidden]), nn.ReLU())
         self.head = nn.Linear(hidden[-1], 2 * act_dim)  # mean and log std
         self.register_buffer("action_scale", torch.as_tensor((high - low) / 2.0, dtype=torch.float32))
         self.register_buffer("action_bias", torch.as_tensor((high + low) / 2.0, dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        mean, _ = self.head(self.trunk(obs)).chunk(2, -1)
+        mean, _ = self.head(self.trunk(env_features(obs, self.absorbing))).chunk(2, -1)
         return torch.tanh(mean) * self.action_scale + self.action_bias
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A reparameterised action a ~ pi(. | s) and its log-density log pi(a | s), with the tanh's change of
         variables: log pi(a|s) = log N(u; m, s^2) - sum log(scale (1 - tanh(u)^2))."""
-        mean, log_std = self.head(self.trunk(obs)).chunk(2, -1)
+        mean, log_std = self.head(self.trunk(env_features(obs, self.absorbing))).chunk(2, -1)
         std = log_std.clamp(-5.0, 2.0).exp()
         u = mean + std * torch.randn_like(mean)
         log_prob = torch.distributions.Normal(mean, std).log_prob(u)
@@ -344,15 +349,16 @@ class TwinQ(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
-        sizes = [obs_dim + act_dim, *hidden, 1]
+        sizes = [obs_dim - absorbing + act_dim, *hidden, 1]
         self.layers = nn.ModuleList(EnsembleLinear(2, sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1))
-        self.absorbing = absorbing
+        self.absorbing, self.q_absorbing = absorbing, absorbing_parameter((2, 1), absorbing)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        x = state_action(obs, act, self.absorbing).expand(2, -1, -1)
+        x = torch.cat([env_features(obs, self.absorbing), act], -1).expand(2, -1, -1)
         for layer in self.layers[:-1]:
             x = layer(x).relu_()  # in place: the same values, and ~15% faster updates than F.relu's new tensor
-        return self.layers[-1](x).squeeze(-1)
+        q = self.layers[-1](x).squeeze(-1)
+        return torch.where(obs[:, -1] == 1, self.q_absorbing, q) if self.absorbing else q
 
 
 class Classifier(nn.Module):
@@ -360,11 +366,12 @@ class Classifier(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
-        self.net = mlp([obs_dim + act_dim, *hidden, 1], activation=nn.LeakyReLU)
-        self.absorbing = absorbing
+        self.net = mlp([obs_dim - absorbing + act_dim, *hidden, 1], activation=nn.LeakyReLU)
+        self.absorbing, self.logit_absorbing = absorbing, absorbing_parameter((), absorbing)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        return self.net(state_action(obs, act, self.absorbing)).squeeze(-1)
+        logits = self.net(torch.cat([env_features(obs, self.absorbing), act], -1)).squeeze(-1)
+        return torch.where(obs[..., -1] == 1, self.logit_absorbing, logits) if self.absorbing else logits
 
 
 class RewardNet(nn.Module):
@@ -373,11 +380,15 @@ class RewardNet(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.hidden, self.absorbing = tuple(hidden), absorbing
-        self.trunk = nn.Sequential(mlp([obs_dim + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
+        self.trunk = nn.Sequential(mlp([obs_dim - absorbing + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
+        self.out_absorbing = absorbing_parameter((2,), absorbing)  # mu, log sigma at s_abs
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu, log_sigma = self.head(self.trunk(state_action(obs, act, self.absorbing))).unbind(-1)
+        out = self.head(self.trunk(torch.cat([env_features(obs, self.absorbing), act], -1)))
+        if self.absorbing:
+            out = torch.where(obs[..., -1:] == 1, self.out_absorbing, out)
+        mu, log_sigma = out.unbind(-1)
         return mu, log_sigma.clamp(-10.0, 2.0)
 
     def sample(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -982,7 +993,7 @@ if __name__ == "__main__":
     action_low, action_high = (torch.as_tensor(b, dtype=torch.float32, device=device) for b in (low, high))
 
     # Algorithm 1, line 1: initialise the learner policy, the buffer B, the classifier and the reward function
-    actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high).to(device)
+    actor = Actor(obs_dim, act_dim, args.hidden_sizes, low, high, absorbing).to(device)
     qf = TwinQ(obs_dim, act_dim, args.hidden_sizes, absorbing).to(device)
     qf_target = copy.deepcopy(qf)
     online, targets = list(qf.parameters()), list(qf_target.parameters())
@@ -1016,7 +1027,7 @@ if __name__ == "__main__":
     expert = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in expert_data.items()}
     num_expert = len(expert["obs"])
     s_abs = torch.as_tensor(absorbing_state(obs_dim), device=device)
-    a_0 = np.zeros(act_dim, dtype=np.float32)  # the absorbing state's one action (the nets zero any action there)
+    a_0 = np.zeros(act_dim, dtype=np.float32)  # the absorbing state's one action (the nets read none there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
         """SAC's soft V(s) = min(Q1, Q2)(s, a) - alpha log pi(a|s), a ~ pi, the V of Eq. advantage_optimality."""
@@ -1152,7 +1163,7 @@ if __name__ == "__main__":
                 s_a = (s_abs[None], torch.as_tensor(a_0, device=device)[None])
                 metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
                 metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
-                metrics["irl/value_absorbing"] = value(s_abs[None]).item()
+                metrics["irl/value_absorbing"] = qf(*s_a).min(0).values.item()  # V(s_abs): its one action, no entropy
         metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
         metrics["losses/alpha"], metrics["losses/entropy"] = log_alpha.exp().item(), -log_prob.mean().item()
         if args.autotune:

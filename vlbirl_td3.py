@@ -924,7 +924,7 @@ if __name__ == "__main__":
     expert = {k: torch.as_tensor(v, dtype=torch.float32, device=device) for k, v in expert_data.items()}
     num_expert = len(expert["obs"])
     s_abs = torch.as_tensor(absorbing_state(obs_dim), device=device)
-    a_0 = np.zeros(act_dim, dtype=np.float32)  # the absorbing state's one action (the nets zero any action there)
+    a_0 = np.zeros(act_dim, dtype=np.float32)  # the absorbing state's one action (the nets read none there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
         """TD3's V(s) = min(Q1, Q2)(s, pi(s)), the V of Eq. advantage_optimality."""
@@ -1049,7 +1049,7 @@ if __name__ == "__main__":
                 s_a = (s_abs[None], torch.as_tensor(a_0, device=device)[None])
                 metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
                 metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
-                metrics["irl/value_absorbing"] = value(s_abs[None]).item()
+                metrics["irl/value_absorbing"] = qf(*s_a).min(0).values.item()  # V(s_abs): its one action, no entropy
         metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
         metrics["charts/SPS"] = global_step / (time.time() - start_time)
         for key, val in metrics.items():

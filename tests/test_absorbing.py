@@ -168,61 +168,46 @@ def test_paper_exact_sets_the_papers_objective_and_handling(v):
     assert defaults.termination == "absorbing"
 
 
-def pad_indicator(src: torch.nn.Module, dst: torch.nn.Module, at: int):
-    """dst, with one more input (at index `at`), takes src's weights and a zero weight for the new input. The first
-    layer's weight is the one that differs: (out, in) in nn.Linear and (n, in, out) in EnsembleLinear, dim 1 both."""
-    with torch.no_grad():
-        for p_src, p_dst in zip(src.parameters(), dst.parameters(), strict=True):
-            if p_src.shape != p_dst.shape:
-                zero = torch.zeros_like(p_src.narrow(1, 0, 1))
-                p_src = torch.cat([p_src.narrow(1, 0, at), zero, p_src.narrow(1, at, p_src.shape[1] - at)], 1)
-            p_dst.copy_(p_src)
+NO_TERMINATION = {  # action kind, flags, env steps
+    "vlbirl_td3.py": ("box-", ("--rollout-steps", "250", "--gradient-steps", "10", "--learning-starts", "250"), 750),
+    "vlbirl_sac_assistive.py": ("box-", ("--rollout-steps", "250", "--gradient-steps", "10", "--learning-starts", "250"), 750),
+    "vlbirl_ppo.py": ("", ("--num-envs", "2", "--num-steps", "128", "--update-epochs", "1"), 768),
+}
 
 
-def test_absorbing_is_a_no_op_where_nothing_terminates():
-    """An env without terminations (HalfCheetah): with the same weights, one classifier, reward and TD3 step of
-    --termination absorbing (the indicator column all 0) gives the losses and targets of --termination paper."""
-    v = vlbirl_td3
-    torch.manual_seed(0)
-    obs_dim, act_dim = 3, 2
-    paper = dict(
-        classifier=v.Classifier(obs_dim, act_dim, (8,)),
-        reward_net=v.RewardNet(obs_dim, act_dim, (8,)),
-        qf=v.TwinQ(obs_dim, act_dim, (8,)),
-    )
-    absorbing = dict(
-        classifier=v.Classifier(obs_dim + 1, act_dim, (8,), absorbing=True),
-        reward_net=v.RewardNet(obs_dim + 1, act_dim, (8,), absorbing=True),
-        qf=v.TwinQ(obs_dim + 1, act_dim, (8,), absorbing=True),
-    )
-    for k in paper:
-        pad_indicator(paper[k], absorbing[k], obs_dim)
-    actor = v.Actor(obs_dim, act_dim, (8,), -np.ones(act_dim), np.ones(act_dim))
-    wide_actor = v.Actor(obs_dim + 1, act_dim, (8,), -np.ones(act_dim), np.ones(act_dim))
-    pad_indicator(actor, wide_actor, obs_dim)
-    g = torch.Generator().manual_seed(1)
-    e = [torch.randn(32, obs_dim, generator=g), torch.rand(32, act_dim, generator=g), torch.randn(32, obs_dim, generator=g)]
-    lb = [torch.randn(32, obs_dim, generator=g), torch.rand(32, act_dim, generator=g), torch.randn(32, obs_dim, generator=g)]
-
-    def wide(x):
-        return torch.as_tensor(v.with_indicator(x.numpy()))
-
-    args = SimpleNamespace(gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.1, mean_penalty="mean")
-    args.grad_penalty, args.policy_reward, args.policy_noise, args.noise_clip = 10.0, "mean", 0.2, 0.5
-    results = {}
-    for name, nets, act_net, f in (("paper", paper, actor, lambda x: x), ("absorbing", absorbing, wide_actor, wide)):
-        opts = [torch.optim.Adam(nets[k].parameters(), lr=1e-2) for k in ("classifier", "reward_net")]
-        qf = nets["qf"]
-        torch.manual_seed(5)
-        info = v.irl_update(
-            nets["classifier"], nets["reward_net"], *opts, lambda o, qf=qf, a=act_net: qf(o, a(o)).min(0).values,
-            (f(e[0]), e[1], f(e[2]), torch.zeros(32)), (f(lb[0]), lb[1], f(lb[2]), torch.zeros(32)), args,
+@pytest.mark.parametrize("script", list(NO_TERMINATION))
+def test_absorbing_is_a_no_op_where_nothing_terminates(script, tmp_path):
+    """An env without terminations (as HalfCheetah): --termination absorbing trains exactly as --termination paper, the
+    same networks, optimizers, buffer rows (but for the indicator column, all 0) and logged losses."""
+    prefix, flags, steps = NO_TERMINATION[script]
+    t = np.tile(np.arange(5), 2)
+    demos = str(tmp_path / "demos.npz")
+    np.savez(
+        demos, obs=t[:, None].astype(np.float32), next_obs=(t + 1)[:, None].astype(np.float32),
+        actions=np.zeros((10, 1), np.float32) if prefix else np.zeros(10, np.int64), rewards=np.ones(10, np.float32),
+        terminations=np.zeros(10, bool), truncations=t == 4, episode_returns=np.full(2, 5.0),
+        episode_lengths=np.full(2, 5), episode_seeds=np.arange(2) + 10_000,
+    )  # fmt: skip
+    runs = {}
+    for mode in ("paper", "absorbing"):
+        run_script(
+            script, "--env-id", f"toy_envs:Countdown-{prefix}truncates-v0", "--expert-data", demos, *flags,
+            "--total-timesteps", str(steps), "--hidden-sizes", "16", "16", "--eval-freq", str(steps), "--eval-episodes",
+            "1", "--final-eval-episodes", "1", "--termination", mode, "--runs-dir", str(tmp_path / mode),
+            cwd=str(tmp_path), env=TOY_ENV,
         )  # fmt: skip
-        target = v.td3_target(nets["reward_net"], act_net, qf, f(lb[0]), lb[1], f(lb[2]), torch.zeros(32), args)
-        results[name] = {**{k: x for k, x in info.items() if k != "learner_mu"}, "target": target}
-        results[name]["reward_after"] = nets["reward_net"](f(e[0]), e[1])[0].detach()
-    for key, value in results["paper"].items():
-        torch.testing.assert_close(results["absorbing"][key], value, msg=key)
+        (runs[mode],) = glob.glob(str(tmp_path / mode / "*"))
+    paper, absorbing = (torch.load(os.path.join(runs[m], "resume.pt"), weights_only=True) for m in ("paper", "absorbing"))
+    for name, state in paper.items():
+        if name != "buffer" and isinstance(state, dict) and all(isinstance(x, torch.Tensor) for x in state.values()):
+            for key, tensor in state.items():
+                assert torch.equal(absorbing[name][key], tensor), f"{name}.{key}"
+    for key in ("obs", "next_obs"):
+        wide = absorbing["buffer"][key]
+        assert torch.equal(wide[:, :-1], paper["buffer"][key]) and not wide[:, -1].any(), key
+    logged = {m: scalars(runs[m]) for m in runs}
+    for tag in ("irl/reverse_kl", "irl/classifier_loss", "losses/reward_loss"):
+        assert logged["absorbing"][tag] == logged["paper"][tag], tag
 
 
 @pytest.mark.parametrize("script", ["vlbirl_td3.py", "vlbirl_ppo.py"])
