@@ -216,15 +216,24 @@ def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[s
 
 def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
     """The observation as the networks read it: with absorbing states, without the indicator, which only says where
-    a net's output gives way to the absorbing state's own parameter (see `absorbing_parameter`)."""
-    return obs[..., :-1] if absorbing else obs
+    a net's output gives way to the absorbing state's own value (see `absorbing_parameter`). A copy, laid out as
+    with --termination paper, so that an env that never terminates trains bit for bit alike."""
+    return obs[..., :-1].contiguous() if absorbing else obs
 
 
 def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
-    """The output of a (s, a) network at s_abs: s_abs is one state with one action, so its classifier logit, reward
-    and Q values are parameters of their own, which no real state, no generalisation across states and no gradient
-    penalty constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
+    """The classifier's logit or the reward (mu, log sigma) at s_abs: s_abs is one state with one action, so these
+    are parameters of their own, which no real state, no generalisation across states and no gradient penalty
+    constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
     return nn.Parameter(torch.zeros(shape)) if absorbing else None
+
+
+def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, reward_net: "RewardNet", gamma: float) -> torch.Tensor:
+    """V(s), with V(s_abs) = R_phi(s_abs, a_0) / (1 - gamma) in place at s_abs: the exact value of a state that loops to
+    itself with one reward for ever, computed from R_phi, never learned (a learned one lags far behind R_phi)."""
+    if not reward_net.absorbing:
+        return values
+    return torch.where(obs[..., -1] == 1, reward_net.out_absorbing[0] / (1.0 - gamma), values)
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -244,7 +253,7 @@ class Agent(nn.Module):
         self.critic = mlp([obs_dim - absorbing, *hidden, 1], activation=nn.Tanh)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        """V(s), the V of Eq. advantage_optimality (at s_abs, see `value` in the loop)."""
+        """V(s), the V of Eq. advantage_optimality (at s_abs, see `with_absorbing_value`)."""
         return self.critic(env_features(obs, self.absorbing)).squeeze(-1)
 
     def dist(self, obs: torch.Tensor) -> torch.distributions.Categorical:
@@ -907,13 +916,8 @@ if __name__ == "__main__":
     a_0 = torch.zeros(n_actions, device=device)  # the absorbing state's one action (the nets read none there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
-        """V(s), PPO's critic, the V of Eq. advantage_optimality and of GAE. At s_abs, which no rollout visits and
-        which loops to itself with reward R_phi(s_abs, a_0) for ever: its exact value R_phi(s_abs, a_0) / (1 - gamma)."""
-        v = agent.value(obs)
-        if not absorbing:
-            return v
-        v_abs = reward_net(s_abs[None], a_0[None])[0] / (1.0 - args.gamma)
-        return torch.where(obs[..., -1] > 0.5, v_abs, v)
+        """V(s), PPO's critic, the V of Eq. advantage_optimality and of GAE (computed at s_abs, which no rollout visits)."""
+        return with_absorbing_value(agent.value(obs), obs, reward_net, args.gamma)
 
     def checkpoint(step: int) -> dict:
         """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
@@ -1058,7 +1062,6 @@ if __name__ == "__main__":
                 s_a = (s_abs[None], a_0[None])
                 metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
                 metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
-                metrics["irl/value_absorbing"] = value(s_abs[None]).item()
         metrics["charts/SPS"] = global_step / (time.time() - start_time)
         for key, val in metrics.items():
             writer.add_scalar(key, val, global_step)

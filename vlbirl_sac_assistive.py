@@ -285,15 +285,24 @@ def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[s
 
 def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
     """The observation as the networks read it: with absorbing states, without the indicator, which only says where
-    a net's output gives way to the absorbing state's own parameter (see `absorbing_parameter`)."""
-    return obs[..., :-1] if absorbing else obs
+    a net's output gives way to the absorbing state's own value (see `absorbing_parameter`). A copy, laid out as
+    with --termination paper, so that an env that never terminates trains bit for bit alike."""
+    return obs[..., :-1].contiguous() if absorbing else obs
 
 
 def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
-    """The output of a (s, a) network at s_abs: s_abs is one state with one action, so its classifier logit, reward
-    and Q values are parameters of their own, which no real state, no generalisation across states and no gradient
-    penalty constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
+    """The classifier's logit or the reward (mu, log sigma) at s_abs: s_abs is one state with one action, so these
+    are parameters of their own, which no real state, no generalisation across states and no gradient penalty
+    constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
     return nn.Parameter(torch.zeros(shape)) if absorbing else None
+
+
+def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, reward_net: "RewardNet", gamma: float) -> torch.Tensor:
+    """V(s), with V(s_abs) = R_phi(s_abs, a_0) / (1 - gamma) in place at s_abs: the exact value of a state that loops to
+    itself with one reward for ever, computed from R_phi, never learned (a learned one lags far behind R_phi)."""
+    if not reward_net.absorbing:
+        return values
+    return torch.where(obs[..., -1] == 1, reward_net.out_absorbing[0] / (1.0 - gamma), values)
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -351,14 +360,13 @@ class TwinQ(nn.Module):
         super().__init__()
         sizes = [obs_dim - absorbing + act_dim, *hidden, 1]
         self.layers = nn.ModuleList(EnsembleLinear(2, sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1))
-        self.absorbing, self.q_absorbing = absorbing, absorbing_parameter((2, 1), absorbing)
+        self.absorbing = absorbing  # rows at s_abs never reach the critics (see `with_absorbing_value`)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         x = torch.cat([env_features(obs, self.absorbing), act], -1).expand(2, -1, -1)
         for layer in self.layers[:-1]:
             x = layer(x).relu_()  # in place: the same values, and ~15% faster updates than F.relu's new tensor
-        q = self.layers[-1](x).squeeze(-1)
-        return torch.where(obs[:, -1] == 1, self.q_absorbing, q) if self.absorbing else q
+        return self.layers[-1](x).squeeze(-1)
 
 
 class Classifier(nn.Module):
@@ -589,8 +597,6 @@ def soft_value(actor: Actor, qf: TwinQ, obs: torch.Tensor, alpha: torch.Tensor) 
     """SAC's V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), one sample: the V of Eq.
     advantage_optimality (with the online critics), and of the soft target (with the target critics)."""
     actions, log_prob = actor.sample(obs)
-    if qf.absorbing:  # s_abs has one action, a_0: no entropy to earn there, V(s_abs) = min_i Q_i(s_abs, a_0)
-        log_prob = log_prob * (1.0 - obs[..., -1])
     return qf(obs, actions).min(0).values - alpha * log_prob
 
 
@@ -622,7 +628,8 @@ def sac_target(reward_net: RewardNet, actor: Actor, qf_target: TwinQ, alpha, obs
     """Soft target r + gamma (1 - terminated) V'(s'), V' the soft value under the target critics, with r from R_phi
     recomputed now (R_phi moves between the step and the update) and never the environment's reward."""
     rewards = learned_reward(reward_net, obs, actions, args.policy_reward)
-    return rewards + args.gamma * (1.0 - terminations) * soft_value(actor, qf_target, next_obs, alpha)
+    next_v = with_absorbing_value(soft_value(actor, qf_target, next_obs, alpha), next_obs, reward_net, args.gamma)
+    return rewards + args.gamma * (1.0 - terminations) * next_v
 
 
 def pearson(x: np.ndarray, y: np.ndarray) -> float:
@@ -1030,8 +1037,9 @@ if __name__ == "__main__":
     a_0 = np.zeros(act_dim, dtype=np.float32)  # the absorbing state's one action (the nets read none there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
-        """SAC's soft V(s) = min(Q1, Q2)(s, a) - alpha log pi(a|s), a ~ pi, the V of Eq. advantage_optimality."""
-        return soft_value(actor, qf, obs, log_alpha.exp())
+        """SAC's soft V(s) = min(Q1, Q2)(s, a) - alpha log pi(a|s), a ~ pi, the V of Eq. advantage_optimality (computed
+        at s_abs)."""
+        return with_absorbing_value(soft_value(actor, qf, obs, log_alpha.exp()), obs, reward_net, args.gamma)
 
     def checkpoint(step: int) -> dict:
         """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
@@ -1135,6 +1143,14 @@ if __name__ == "__main__":
         # Algorithm 1, line 9: update pi_psi by SAC on the learned reward, recomputed from R_phi at each step
         for _ in range(args.gradient_steps):
             b_obs, b_actions, b_next_obs, b_terminations, _ = rb.sample(args.batch_size)
+            if absorbing:  # the self-loops at s_abs teach C_theta and R_phi only; V(s_abs) is computed
+                real = b_obs[:, -1] == 0
+                b_obs, b_actions, b_next_obs, b_terminations = (
+                    b_obs[real],
+                    b_actions[real],
+                    b_next_obs[real],
+                    b_terminations[real],
+                )
             alpha = log_alpha.detach().exp()
             target_q = sac_target(reward_net, actor, qf_target, alpha, b_obs, b_actions, b_next_obs, b_terminations, args)
             qf_loss = sac_critic_loss(qf, b_obs, b_actions, target_q)
@@ -1163,7 +1179,6 @@ if __name__ == "__main__":
                 s_a = (s_abs[None], torch.as_tensor(a_0, device=device)[None])
                 metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
                 metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
-                metrics["irl/value_absorbing"] = qf(*s_a).min(0).values.item()  # V(s_abs): its one action, no entropy
         metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
         metrics["losses/alpha"], metrics["losses/entropy"] = log_alpha.exp().item(), -log_prob.mean().item()
         if args.autotune:

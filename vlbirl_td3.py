@@ -225,15 +225,24 @@ def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[s
 
 def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
     """The observation as the networks read it: with absorbing states, without the indicator, which only says where
-    a net's output gives way to the absorbing state's own parameter (see `absorbing_parameter`)."""
-    return obs[..., :-1] if absorbing else obs
+    a net's output gives way to the absorbing state's own value (see `absorbing_parameter`). A copy, laid out as
+    with --termination paper, so that an env that never terminates trains bit for bit alike."""
+    return obs[..., :-1].contiguous() if absorbing else obs
 
 
 def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
-    """The output of a (s, a) network at s_abs: s_abs is one state with one action, so its classifier logit, reward
-    and Q values are parameters of their own, which no real state, no generalisation across states and no gradient
-    penalty constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
+    """The classifier's logit or the reward (mu, log sigma) at s_abs: s_abs is one state with one action, so these
+    are parameters of their own, which no real state, no generalisation across states and no gradient penalty
+    constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
     return nn.Parameter(torch.zeros(shape)) if absorbing else None
+
+
+def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, reward_net: "RewardNet", gamma: float) -> torch.Tensor:
+    """V(s), with V(s_abs) = R_phi(s_abs, a_0) / (1 - gamma) in place at s_abs: the exact value of a state that loops to
+    itself with one reward for ever, computed from R_phi, never learned (a learned one lags far behind R_phi)."""
+    if not reward_net.absorbing:
+        return values
+    return torch.where(obs[..., -1] == 1, reward_net.out_absorbing[0] / (1.0 - gamma), values)
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -277,14 +286,13 @@ class TwinQ(nn.Module):
         super().__init__()
         sizes = [obs_dim - absorbing + act_dim, *hidden, 1]
         self.layers = nn.ModuleList(EnsembleLinear(2, sizes[i], sizes[i + 1]) for i in range(len(sizes) - 1))
-        self.absorbing, self.q_absorbing = absorbing, absorbing_parameter((2, 1), absorbing)
+        self.absorbing = absorbing  # rows at s_abs never reach the critics (see `with_absorbing_value`)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         x = torch.cat([env_features(obs, self.absorbing), act], -1).expand(2, -1, -1)
         for layer in self.layers[:-1]:
             x = layer(x).relu_()  # in place: the same values, and ~15% faster updates than F.relu's new tensor
-        q = self.layers[-1](x).squeeze(-1)
-        return torch.where(obs[:, -1] == 1, self.q_absorbing, q) if self.absorbing else q
+        return self.layers[-1](x).squeeze(-1)
 
     def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """Q1 alone, its weights held fixed: the actor's loss needs nothing else (half the FLOPs of both critics)."""
@@ -292,8 +300,7 @@ class TwinQ(nn.Module):
         for i, layer in enumerate(self.layers):
             x = torch.addmm(layer.bias[0].detach(), x, layer.weight[0].detach())
             x = x.relu_() if i < len(self.layers) - 1 else x
-        q = x.squeeze(-1)
-        return torch.where(obs[:, -1] == 1, self.q_absorbing[0].detach(), q) if self.absorbing else q
+        return x.squeeze(-1)
 
 
 class Classifier(nn.Module):
@@ -536,7 +543,7 @@ def td3_target(reward_net: RewardNet, actor_target: Actor, qf_target: TwinQ, obs
     noise = (torch.randn_like(actions) * args.policy_noise).clamp(-args.noise_clip, args.noise_clip)
     low, high = actor_target.action_bias - actor_target.action_scale, actor_target.action_bias + actor_target.action_scale
     next_actions = (actor_target(next_obs) + noise * actor_target.action_scale).clamp(low, high)
-    next_q = qf_target(next_obs, next_actions).min(0).values
+    next_q = with_absorbing_value(qf_target(next_obs, next_actions).min(0).values, next_obs, reward_net, args.gamma)
     return rewards + args.gamma * (1.0 - terminations) * next_q
 
 
@@ -927,8 +934,8 @@ if __name__ == "__main__":
     a_0 = np.zeros(act_dim, dtype=np.float32)  # the absorbing state's one action (the nets read none there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
-        """TD3's V(s) = min(Q1, Q2)(s, pi(s)), the V of Eq. advantage_optimality."""
-        return qf(obs, actor(obs)).min(0).values
+        """TD3's V(s) = min(Q1, Q2)(s, pi(s)), the V of Eq. advantage_optimality (computed at s_abs)."""
+        return with_absorbing_value(qf(obs, actor(obs)).min(0).values, obs, reward_net, args.gamma)
 
     def checkpoint(step: int) -> dict:
         """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
@@ -1026,6 +1033,14 @@ if __name__ == "__main__":
         # Algorithm 1, line 9: update pi_psi by TD3 on the learned reward, recomputed from R_phi at each step
         for gradient_step in range(args.gradient_steps):
             b_obs, b_actions, b_next_obs, b_terminations, _ = rb.sample(args.batch_size)
+            if absorbing:  # the self-loops at s_abs teach C_theta and R_phi only; V(s_abs) is computed
+                real = b_obs[:, -1] == 0
+                b_obs, b_actions, b_next_obs, b_terminations = (
+                    b_obs[real],
+                    b_actions[real],
+                    b_next_obs[real],
+                    b_terminations[real],
+                )
             target_q = td3_target(reward_net, actor_target, qf_target, b_obs, b_actions, b_next_obs, b_terminations, args)
             qf_loss = td3_critic_loss(qf, b_obs, b_actions, target_q)
             qf_optimizer.zero_grad(set_to_none=True)
@@ -1049,7 +1064,6 @@ if __name__ == "__main__":
                 s_a = (s_abs[None], torch.as_tensor(a_0, device=device)[None])
                 metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
                 metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
-                metrics["irl/value_absorbing"] = qf(*s_a).min(0).values.item()  # V(s_abs): its one action, no entropy
         metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
         metrics["charts/SPS"] = global_step / (time.time() - start_time)
         for key, val in metrics.items():

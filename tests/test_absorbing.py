@@ -60,11 +60,11 @@ def test_the_indicator_and_the_absorbing_state(v):
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
-def test_every_net_ignores_the_action_at_the_absorbing_state_only(v):
+def test_classifier_and_reward_at_the_absorbing_state_are_its_own_parameters(v):
     torch.manual_seed(0)
     nets = [v.Classifier(3, 2, (8,), absorbing=True), v.RewardNet(3, 2, (8,), absorbing=True)]
-    if hasattr(v, "TwinQ"):
-        nets.append(v.TwinQ(3, 2, (8,), absorbing=True))
+    for net in nets:  # away from their zero start
+        torch.nn.init.normal_(net.logit_absorbing if hasattr(net, "logit_absorbing") else net.out_absorbing)
     s_abs = torch.tensor([[0.0, 0.0, 1.0]]).expand(4, -1)
     real = torch.tensor([[0.3, -0.2, 0.0]]).expand(4, -1)
     actions = torch.randn(4, 2)
@@ -77,31 +77,37 @@ def test_every_net_ignores_the_action_at_the_absorbing_state_only(v):
         assert not torch.allclose(at_real, at_real[..., :1].expand_as(at_real)), type(net).__name__
 
 
-def test_td3_target_bootstraps_from_the_absorbing_state():
-    """(s, a, s_abs), not terminated: r + gamma Q'(s_abs, a_0), whatever action the target policy proposes there."""
+def test_td3_target_bootstraps_from_the_computed_value_of_the_absorbing_state():
+    """(s, a, s_abs), not terminated: r + gamma V(s_abs), V(s_abs) = R_phi(s_abs, a_0) / (1 - gamma), whatever the
+    target critics or policy say there."""
     v = vlbirl_td3
     torch.manual_seed(0)
     reward_net, qf = v.RewardNet(3, 1, (8,), absorbing=True), v.TwinQ(3, 1, (8,), absorbing=True)
-    actor = v.Actor(3, 1, (8,), -np.ones(1), np.ones(1))
-    obs, actions = torch.tensor([[0.5, 0.1, 0.0]]), torch.tensor([[0.3]])
-    s_abs = torch.tensor([[0.0, 0.0, 1.0]])
-    args = SimpleNamespace(policy_reward="mean", policy_noise=0.2, noise_clip=0.5, gamma=0.9)
-    target = v.td3_target(reward_net, actor, qf, obs, actions, s_abs, torch.zeros(1), args)
+    torch.nn.init.normal_(reward_net.out_absorbing)
+    actor = v.Actor(3, 1, (8,), -np.ones(1), np.ones(1), absorbing=True)
+    obs, actions = torch.tensor([[0.5, 0.1, 0.0], [0.2, 0.3, 0.0]]), torch.tensor([[0.3], [-0.2]])
+    next_obs = torch.tensor([[0.0, 0.0, 1.0], [0.4, 0.1, 0.0]])  # the first step ends in s_abs, the second goes on
+    args = SimpleNamespace(policy_reward="mean", policy_noise=0.0, noise_clip=0.5, gamma=0.9)
+    target = v.td3_target(reward_net, actor, qf, obs, actions, next_obs, torch.zeros(2), args)
     with torch.no_grad():
-        expected = reward_net(obs, actions)[0] + 0.9 * qf(s_abs, torch.zeros(1, 1)).min(0).values
-    torch.testing.assert_close(target, expected)
+        r = reward_net(obs, actions)[0]
+        v_abs = reward_net.out_absorbing[0] / (1 - 0.9)
+        v_next = qf(next_obs[1:], actor(next_obs[1:])).min(0).values
+    torch.testing.assert_close(target, torch.stack([r[0] + 0.9 * v_abs, r[1] + 0.9 * v_next[0]]))
 
 
-def test_sac_soft_value_at_the_absorbing_state_has_no_entropy_term():
+def test_sac_target_bootstraps_from_the_computed_value_of_the_absorbing_state():
     v = vlbirl_sac_assistive
     torch.manual_seed(0)
-    actor = v.Actor(3, 2, (8,), -np.ones(2), np.ones(2))
-    qf = v.TwinQ(3, 2, (8,), absorbing=True)
-    s_abs = torch.tensor([[0.0, 0.0, 1.0]])
+    reward_net, qf = v.RewardNet(3, 2, (8,), absorbing=True), v.TwinQ(3, 2, (8,), absorbing=True)
+    torch.nn.init.normal_(reward_net.out_absorbing)
+    actor = v.Actor(3, 2, (8,), -np.ones(2), np.ones(2), absorbing=True)
+    obs, actions, s_abs = torch.tensor([[0.5, 0.1, 0.0]]), torch.tensor([[0.3, 0.1]]), torch.tensor([[0.0, 0.0, 1.0]])
+    args = SimpleNamespace(policy_reward="mean", gamma=0.97)
+    target = v.sac_target(reward_net, actor, qf, torch.tensor(5.0), obs, actions, s_abs, torch.zeros(1), args)
     with torch.no_grad():
-        value = v.soft_value(actor, qf, s_abs, torch.tensor(5.0))
-        expected = qf(s_abs, torch.zeros(1, 2)).min(0).values
-    torch.testing.assert_close(value, expected)
+        expected = reward_net(obs, actions)[0] + 0.97 * reward_net.out_absorbing[0] / (1 - 0.97)
+    torch.testing.assert_close(target, expected)
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
@@ -212,8 +218,7 @@ def test_absorbing_is_a_no_op_where_nothing_terminates(script, tmp_path):
 
 @pytest.mark.parametrize("script", ["vlbirl_td3.py", "vlbirl_ppo.py"])
 def test_absorbing_figures_are_logged(script, tmp_path):
-    """R_phi, C_theta and V at s_abs and the learner's episode length, once an iteration; in PPO, V(s_abs) is the
-    absorbing state's exact value R_phi(s_abs, a_0) / (1 - gamma)."""
+    """R_phi and C_theta at s_abs and the learner's episode length, once an iteration."""
     box = script == "vlbirl_td3.py"
     t = np.tile(np.arange(5), 2)
     demos = str(tmp_path / "demos.npz")
@@ -236,11 +241,9 @@ def test_absorbing_figures_are_logged(script, tmp_path):
     )  # fmt: skip
     (run_dir,) = glob.glob(str(tmp_path / "runs" / "*"))
     logged = scalars(run_dir)
-    for tag in ("irl/reward_absorbing", "irl/classifier_logit_absorbing", "irl/value_absorbing", "irl/learner_episode_length"):
+    for tag in ("irl/reward_absorbing", "irl/classifier_logit_absorbing", "irl/learner_episode_length"):
         assert len(logged[tag]) >= 2 and all(np.isfinite(logged[tag])), tag
     assert all(x == 5 for x in logged["irl/learner_episode_length"])  # Countdown always lasts 5 steps
-    if not box:
-        np.testing.assert_allclose(logged["irl/value_absorbing"], np.array(logged["irl/reward_absorbing"]) / 0.1, rtol=1e-4)
 
 
 def test_reward_transfer_needs_the_same_termination(tmp_path):
