@@ -85,11 +85,12 @@ class Args:
     2019; our addition); paper, stop bootstrapping (the paper's); ignore, bootstrap from s' as at a time limit"""
     mean_coef: float = 0.1
     """weight of the mean penalty on R_phi's mu, which pins the reward's free constant: our addition (0: the paper's)"""
-    mean_penalty: Literal["mean", "each"] = "mean"
-    """mean: mean_coef (E[mu])^2, only the batch's mean reward pulled to 0; each: mean_coef E[mu^2], every reward"""
-    grad_penalty: float = 0.0
-    """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs (DAC uses
-    10): our addition, 0 is the paper's"""
+    mean_penalty: Literal["mean", "each"] = "each"
+    """each: mean_coef E[mu^2], every reward pulled to 0 (bounds the drift); mean: mean_coef (E[mu])^2, only the
+    batch's mean reward (expert and learner rewards then drift apart without bound)"""
+    grad_penalty: float = 10.0
+    """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs, as DAC's:
+    our addition, 0 is the paper's (without it InvertedPendulum balanced, then fell again)"""
     paper_exact: bool = False
     """the paper's objective and handling as written: --termination paper, --mean-coef 0, --grad-penalty 0 (overrides
     those flags)"""

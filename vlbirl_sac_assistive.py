@@ -88,11 +88,12 @@ class Args:
     2019; our addition); paper, stop bootstrapping (the paper's); ignore, bootstrap from s' as at a time limit"""
     mean_coef: float = 0.1
     """weight of the mean penalty on R_phi's mu, which pins the reward's free constant: our addition (0: the paper's)"""
-    mean_penalty: Literal["mean", "each"] = "mean"
-    """mean: mean_coef (E[mu])^2, only the batch's mean reward pulled to 0; each: mean_coef E[mu^2], every reward"""
-    grad_penalty: float = 0.0
-    """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs (DAC uses
-    10): our addition, 0 is the paper's"""
+    mean_penalty: Literal["mean", "each"] = "each"
+    """each: mean_coef E[mu^2], every reward pulled to 0 (bounds the drift); mean: mean_coef (E[mu])^2, only the
+    batch's mean reward (expert and learner rewards then drift apart without bound)"""
+    grad_penalty: float = 10.0
+    """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs, as DAC's:
+    our addition, 0 is the paper's (without it InvertedPendulum balanced, then fell again)"""
     expert_noise: bool = False
     """add the learner's exploration noise to the expert actions that C_theta sees: our addition, off is the paper's"""
     paper_exact: bool = False
@@ -108,7 +109,7 @@ class Args:
     """Adam learning rate of the reward network R_phi"""
     irl_batch_size: int = 256
     """expert and learner minibatch size of each classifier and reward update (each side)"""
-    irl_updates: int = 10
+    irl_updates: int = 100
     """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
     reward_checkpoint: str | None = None
     """reward transfer: a VLB-IRL run's best.pt (or final.pt) whose R_phi, frozen, a fresh learner trains on (Algorithm
