@@ -82,9 +82,10 @@ class Args:
     """lambda: weight of the Var(r) penalty of Eq. objective"""
     termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
     """at a true termination: absorbing, go on in an absorbing state s_abs whose reward R_phi learns (Kostrikov et al.
-    2019; our addition); paper, stop bootstrapping (the paper's); ignore, bootstrap from s' as at a time limit"""
+    2019; our addition: InvertedPendulum balances, 1.00 against 0.02); paper, stop bootstrapping (the paper's);
+    ignore, bootstrap from s' as at a time limit (Hopper collapsed)"""
     mean_coef: float = 0.1
-    """weight of the mean penalty on R_phi's mu, which pins the reward's free constant: our addition (0: the paper's)"""
+    """weight of the mean penalty on R_phi's mu: our addition, 0 is the paper's (then the reward drifts without end)"""
     mean_penalty: Literal["mean", "each"] = "each"
     """each: mean_coef E[mu^2], every reward pulled to 0 (bounds the drift); mean: mean_coef (E[mu])^2, only the
     batch's mean reward (expert and learner rewards then drift apart without bound)"""

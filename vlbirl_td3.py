@@ -81,9 +81,10 @@ class Args:
     """lambda: weight of the Var(r) penalty of Eq. objective"""
     termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
     """at a true termination: absorbing, go on in an absorbing state s_abs whose reward R_phi learns (Kostrikov et al.
-    2019; our addition); paper, stop bootstrapping (the paper's); ignore, bootstrap from s' as at a time limit"""
+    2019; our addition: InvertedPendulum balances, 1.00 against 0.02); paper, stop bootstrapping (the paper's);
+    ignore, bootstrap from s' as at a time limit (Hopper collapsed)"""
     mean_coef: float = 0.1
-    """weight of the mean penalty on R_phi's mu, which pins the reward's free constant: our addition (0: the paper's)"""
+    """weight of the mean penalty on R_phi's mu: our addition, 0 is the paper's (then the reward drifts without end)"""
     mean_penalty: Literal["mean", "each"] = "each"
     """each: mean_coef E[mu^2], every reward pulled to 0 (bounds the drift); mean: mean_coef (E[mu])^2, only the
     batch's mean reward (expert and learner rewards then drift apart without bound)"""
@@ -91,7 +92,8 @@ class Args:
     """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs, as DAC's:
     our addition, 0 is the paper's (without it InvertedPendulum balanced, then fell again)"""
     expert_noise: bool = False
-    """add the learner's exploration noise to the expert actions that C_theta sees: our addition, off is the paper's"""
+    """add the learner's exploration noise to the expert actions that C_theta sees: our addition, off (the paper's;
+    measured worse on InvertedPendulum)"""
     paper_exact: bool = False
     """the paper's objective and handling as written: --termination paper, --mean-coef 0, --grad-penalty 0, no
     --expert-noise (overrides those flags)"""
