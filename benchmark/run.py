@@ -61,8 +61,17 @@ def find_summary(runs_dir: str, wanted: dict) -> dict | None:
         with open(path) as f:
             s = json.load(f)
         if {k: v for k, v in s["args"].items() if k not in IGNORED} == wanted:
-            return s
+            return {**s, "run_dir": os.path.dirname(path)}
     return None
+
+
+def last_eval(run_dir: str) -> float:
+    """The run's last periodic evaluation (a run that collapses ends far below its best)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(run_dir, size_guidance={"scalars": 0})
+    acc.Reload()
+    return acc.Scalars("eval/return_mean")[-1].value
 
 
 if __name__ == "__main__":
@@ -92,17 +101,19 @@ if __name__ == "__main__":
                     summary["benchmark_wall_min"] = (time.time() - start) / 60
                     with open(path, "w") as f:
                         json.dump(summary, f, indent=2)
+                    summary["run_dir"] = os.path.dirname(path)
                 rows.append((kind, summary))
 
     print(f"\n`{args.script}` {args.extra}\n")
-    print("| env | demos | seed | steps | return (final eval) | best eval | expert | random | normalized | ILE | SPS | wall |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    columns = ["env", "demos", "seed", "steps", "return (final eval)", "best eval", "last eval", "expert", "random"]
+    print("| " + " | ".join([*columns, "normalized", "ILE", "SPS", "wall"]) + " |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for kind, s in rows:
         print(
             f"| {s['env_id']} | {kind} | {s['seed']} | {s['total_timesteps']:,} | {s['eval_return_mean']:.1f} +- "
             f"{s['eval_return_std']:.1f} ({s['final_eval_episodes']} ep.) | {s['best_eval_return']:.1f} | "
-            f"{s['expert_return_mean']:.1f} | {s['random_return_mean']:.1f} | {s['normalized_score']:.3f} | "
-            f"{s['ile']:.1f} | {s['sps']:.0f} | {s['benchmark_wall_min']:.1f} min |"
+            f"{last_eval(s['run_dir']):.1f} | {s['expert_return_mean']:.1f} | {s['random_return_mean']:.1f} | "
+            f"{s['normalized_score']:.3f} | {s['ile']:.1f} | {s['sps']:.0f} | {s['wall_time_s'] / 60:.1f} min |"
         )
 
     groups: dict[tuple[str, str], list[dict]] = {}
