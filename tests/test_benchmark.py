@@ -268,7 +268,8 @@ def seed_echo_demos(path: str) -> str:
 @needs_imitation
 def test_baselines_and_the_learners_evaluate_on_the_same_starts(tmp_path):
     """SeedEcho's return is a number drawn from the reset seed, whatever the policy does: equal returns mean equal seeds.
-    Both sides: periodic evaluations on the demonstrations' first seeds, the final one on all of them, then fresh ones."""
+    Both sides: the final evaluation on the demonstrations' seeds (10000-10002), then fresh ones (10003, 10004); the
+    periodic one, which picks the best checkpoint, on the seeds after those (10005, 10006), never a final one."""
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     import toy_envs  # noqa: F401  (registers SeedEcho-v0)
 
@@ -284,12 +285,12 @@ def test_baselines_and_the_learners_evaluate_on_the_same_starts(tmp_path):
         "--runs-dir", str(tmp_path / "bc"), cwd=str(tmp_path), env=TOY_ENV,
     )  # fmt: skip
     env = gym.make("toy_envs:SeedEcho-v0")
-    echo = {seed: float(env.reset(seed=seed)[0][0]) for seed in range(10_000, 10_005)}
+    echo = {seed: float(env.reset(seed=seed)[0][0]) for seed in range(10_000, 10_007)}
     for name in ("td3", "bc"):
         _, summary = summary_of(tmp_path / name)
         assert summary["eval_return_mean"] == pytest.approx(np.mean([echo[s] for s in range(10_000, 10_005)])), name
         assert summary["random_return_mean"] == pytest.approx(summary["eval_return_mean"]), name
-        assert summary["best_eval_return"] == pytest.approx(np.mean([echo[10_000], echo[10_001]])), name
+        assert summary["best_eval_return"] == pytest.approx(np.mean([echo[10_005], echo[10_006]])), name
 
 
 @needs_imitation
