@@ -89,9 +89,9 @@ class Args:
     mean_penalty: Literal["mean", "each"] = "each"
     """each: mean_coef E[mu^2], every reward pulled to 0 (bounds the drift); mean: mean_coef (E[mu])^2, only the
     batch's mean reward (expert and learner rewards then drift apart without bound)"""
-    grad_penalty: float = 10.0
+    grad_penalty: float = 0.0
     """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs, as DAC's:
-    our addition, 0 is the paper's (without it InvertedPendulum balanced, then fell again)"""
+    our addition, off here as in the paper (10, which the TD3 script needs, made LunarLander worse: 0.84 against 1.02)"""
     paper_exact: bool = False
     """the paper's objective and handling as written: --termination paper, --mean-coef 0, --grad-penalty 0 (overrides
     those flags)"""
