@@ -110,7 +110,8 @@ def test_resume_goes_on_with_exactly_what_was_saved(script, demos, tmp_path):
     after = load(os.path.join(run_dir, "resume.pt"))
     assert after["global_step"] == 3 * ITERATION[script] and after["resumed_at"] == [2 * ITERATION[script]]
     n = len(saved["buffer"]["obs"])
-    assert len(after["buffer"]["obs"]) == n + ITERATION[script]
+    loops = int((after["buffer"]["obs"][n:, -1] == 1).sum())  # one self-loop row at s_abs after each fall
+    assert len(after["buffer"]["obs"]) == n + ITERATION[script] + loops
     for key, rows in saved["buffer"].items():
         assert torch.equal(after["buffer"][key][:n], rows), key
     opt = "optimizer" if script == "vlbirl_ppo.py" else "qf_optimizer"
