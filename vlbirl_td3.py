@@ -425,7 +425,7 @@ def reward_loss(
     var_coef: float,
     optimality: str,
     mean_coef: float = 0.0,
-    mean_penalty: str = "mean",
+    mean_penalty: str = "each",
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Algorithm 1, line 8, Eq. objective: mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
 
