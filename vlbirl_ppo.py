@@ -864,7 +864,7 @@ if __name__ == "__main__":
         demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
     except DemoError as e:
         fail(str(e))
-    absorbing = args.termination == "absorbing"
+    absorbing, stops = args.termination == "absorbing", args.termination == "paper"  # stops: no bootstrap at the end
     if absorbing:  # every observation gets the absorbing indicator, the demonstrations' too
         env = AbsorbingIndicator(env)
         demos.update(obs=with_indicator(demos["obs"]), next_obs=with_indicator(demos["next_obs"]))
@@ -987,9 +987,8 @@ if __name__ == "__main__":
             if absorbing:  # a true termination goes on in s_abs: s' is s_abs, the trace ends there, and it bootstraps
                 rollout["next_obs"][t, terminated] = s_abs
                 absorbed += int(terminated.sum())
-            paper = args.termination == "paper"
-            rollout["terminations"][t] = torch.as_tensor(terminated & paper, device=device)
-            rollout["truncations"][t] = torch.as_tensor(truncated | (terminated & (not paper)), device=device)
+            rollout["terminations"][t] = torch.as_tensor(terminated & stops, device=device)
+            rollout["truncations"][t] = torch.as_tensor(truncated | (terminated & (not stops)), device=device)
             obs = torch.as_tensor(next_obs, dtype=torch.float32, device=device)
             global_step += args.num_envs
             progress(global_step)
