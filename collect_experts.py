@@ -174,10 +174,7 @@ def resolve_defaults(args: Args) -> Args:
 
 ASSISTIVE_TASKS = ("Feeding", "BedBathing", "ScratchItch", "Drinking", "Dressing", "ArmManipulation")
 ASSISTIVE_EPISODE_STEPS = 200  # every Assistive Gym episode lasts exactly this long
-ASSISTIVE_INSTALL = (
-    "install it as the README's \"Assistive Gym\" section says (gym 0.21, its authors' pybullet fork, then "
-    "`pip install --no-deps git+https://github.com/Healthcare-Robotics/assistive-gym.git`)"
-)
+ASSISTIVE_INSTALL = 'install it with `bash scripts/install_assistive_gym.sh` (README, "Assistive Gym")'
 
 
 class AssistiveGymAdapter(gym.Env):
@@ -232,7 +229,12 @@ def make_base_env(env_id: str) -> gym.Env:
     except ImportError as e:
         sys.exit(f"error: {env_id} is an Assistive Gym env, and {e.name} is not installed: {ASSISTIVE_INSTALL}")
     name = env_id.removeprefix("assistive_gym:")
-    return AssistiveGymAdapter(old_gym.make(f"assistive_gym:{name}"), name)
+    try:
+        env = old_gym.make(f"assistive_gym:{name}")
+    except Exception as e:  # a dependency it imports late (Keras, ray), a missing mesh, an id it does not know
+        message = str(e).splitlines()[0] if str(e) else ""
+        sys.exit("error: " + f"Assistive Gym could not make {name} ({type(e).__name__}: {message}): {ASSISTIVE_INSTALL}")
+    return AssistiveGymAdapter(env, name)
 
 
 def make_env(env_id: str, seed: int) -> gym.Env:
@@ -476,20 +478,22 @@ def env_action(policy: nn.Module, obs: np.ndarray, env: gym.Env, device: torch.d
 
 
 @torch.no_grad()
-def evaluate(policy: nn.Module, env_id: str, seeds: list[int], device: torch.device) -> np.ndarray:
-    """True undiscounted return of the deterministic policy, one episode from each reset seed."""
+def evaluate(policy: nn.Module, env_id: str, seeds: list[int], device: torch.device) -> tuple[np.ndarray, np.ndarray | None]:
+    """True undiscounted return of the deterministic policy, one episode from each reset seed, and each episode's
+    task success (Assistive Gym's `info["task_success"]` at its last step; None for envs without it)."""
     env = make_base_env(env_id)
-    returns = []
+    returns, successes = [], []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         done, ret = False, 0.0
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(env_action(policy, obs, env, device))
+            obs, reward, terminated, truncated, info = env.step(env_action(policy, obs, env, device))
             ret += float(reward)
             done = terminated or truncated
         returns.append(ret)
+        successes.append(info.get("task_success"))
     env.close()
-    return np.array(returns)
+    return np.array(returns), (None if None in successes else np.array(successes, dtype=np.float64))
 
 
 def report_progress(step: int, total: int, sps: float, recent_returns: list[float], best_return: float):
@@ -516,10 +520,13 @@ def evaluate_and_keep_best(
     """Evaluate the deterministic policy on fresh starts; save it as the best expert if it beats best_return, which
     is returned updated (and, with --keep-evaluated, as evaluated/{step}.pt either way)."""
     seeds = list(range(args.seed * 100_000 + step, args.seed * 100_000 + step + args.eval_episodes))
-    returns = evaluate(policy, args.env_id, seeds, device)
+    returns, successes = evaluate(policy, args.env_id, seeds, device)
     mean_return = float(returns.mean())
     writer.add_scalar("eval/return_mean", mean_return, step)
     writer.add_scalar("eval/return_std", returns.std(), step)
+    if successes is not None:
+        writer.add_scalar("eval/task_success", successes.mean(), step)
+        print(f"step {step:>9d}  eval return {mean_return:9.1f}  task success {successes.mean():.2f}", flush=True)
     ckpt = expert_checkpoint(policy, args, env, step, wall_time_s, mean_return)
     if args.keep_evaluated:
         evaluated_dir = os.path.join(os.path.dirname(best_path), "evaluated")
@@ -895,22 +902,23 @@ def record_demonstrations(policy: nn.Module, env_id: str, seeds: list[int]) -> d
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     keys = ("obs", "actions", "next_obs", "rewards", "terminations", "truncations")
     data: dict[str, list] = {k: [] for k in keys}
-    returns, lengths = [], []
+    returns, lengths, successes = [], [], []
     with torch.no_grad():
         for seed in seeds:
             obs, _ = env.reset(seed=seed)
             done, ret, length = False, 0.0, 0
             while not done:
                 action = env_action(policy, obs, env, torch.device("cpu"))
-                next_obs, reward, terminated, truncated, _ = env.step(action)
+                next_obs, reward, terminated, truncated, info = env.step(action)
                 for key, value in zip(keys, (obs, action, next_obs, reward, terminated, truncated), strict=True):
                     data[key].append(value)
                 obs, ret, length = next_obs, ret + float(reward), length + 1
                 done = terminated or truncated
             returns.append(ret)
             lengths.append(length)
+            successes.append(info.get("task_success"))
     env.close()
-    return dict(
+    demos = dict(
         obs=np.asarray(data["obs"], dtype=np.float32),
         actions=np.asarray(data["actions"], dtype=np.int64 if discrete else np.float32),
         next_obs=np.asarray(data["next_obs"], dtype=np.float32),
@@ -921,6 +929,9 @@ def record_demonstrations(policy: nn.Module, env_id: str, seeds: list[int]) -> d
         episode_lengths=np.asarray(lengths, dtype=np.int64),
         episode_seeds=np.asarray(seeds, dtype=np.int64),
     )
+    if None not in successes:  # Assistive Gym: whether the episode reached its task's goal
+        demos["episode_success"] = np.asarray(successes, dtype=bool)
+    return demos
 
 
 def library_versions() -> dict[str, str]:
@@ -1031,5 +1042,8 @@ if __name__ == "__main__":
     if os.path.abspath(checkpoint_path) != os.path.abspath(ckpt_out):
         shutil.copyfile(checkpoint_path, ckpt_out)
     r = demos["episode_returns"]
-    print(f"wrote {output}: {len(r)} episodes, {len(demos['obs'])} transitions, return {r.mean():.2f} +- {r.std():.2f}")
+    success = f", task success {demos['episode_success'].mean():.2f}" if "episode_success" in demos else ""
+    print(
+        f"wrote {output}: {len(r)} episodes, {len(demos['obs'])} transitions, return {r.mean():.2f} +- {r.std():.2f}{success}"
+    )
     print(f"expert checkpoint: {ckpt_out}")

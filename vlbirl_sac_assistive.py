@@ -169,10 +169,7 @@ def resolve_defaults(args: Args) -> Args:
 
 ASSISTIVE_TASKS = ("Feeding", "BedBathing", "ScratchItch", "Drinking", "Dressing", "ArmManipulation")
 ASSISTIVE_EPISODE_STEPS = 200  # every Assistive Gym episode lasts exactly this long
-ASSISTIVE_INSTALL = (
-    "install it as the README's \"Assistive Gym\" section says (gym 0.21, its authors' pybullet fork, then "
-    "`pip install --no-deps git+https://github.com/Healthcare-Robotics/assistive-gym.git`)"
-)
+ASSISTIVE_INSTALL = 'install it with `bash scripts/install_assistive_gym.sh` (README, "Assistive Gym")'
 
 
 class EnvError(RuntimeError):
@@ -233,7 +230,12 @@ def make_base_env(env_id: str, render_mode: str | None = None) -> gym.Env:
     except ImportError as e:
         raise EnvError(f"{env_id} is an Assistive Gym env, and {e.name} is not installed: {ASSISTIVE_INSTALL}") from None
     name = env_id.removeprefix("assistive_gym:")
-    return AssistiveGymAdapter(old_gym.make(f"assistive_gym:{name}"), name)
+    try:
+        env = old_gym.make(f"assistive_gym:{name}")
+    except Exception as e:  # a dependency it imports late (Keras, ray), a missing mesh, an id it does not know
+        message = str(e).splitlines()[0] if str(e) else ""
+        raise EnvError(f"Assistive Gym could not make {name} ({type(e).__name__}: {message}): {ASSISTIVE_INSTALL}") from None
+    return AssistiveGymAdapter(env, name)
 
 
 def make_env(env_id: str, seed: int) -> gym.Env:

@@ -236,7 +236,7 @@ def test_rank_experts_orders_checkpoints_by_their_return_on_fresh_starts(tiny_de
     assert means == sorted(means, reverse=True) and len(rows) == 2
     for row in rows:
         path = row.split("`")[1]
-        returns = collect_experts.evaluate(collect_experts.load_expert(path)[0], TINY_ENV, [20000, 20001, 20002], "cpu")
+        returns, _ = collect_experts.evaluate(collect_experts.load_expert(path)[0], TINY_ENV, [20000, 20001, 20002], "cpu")
         assert float(row.split("|")[4].split("+-")[0]) == pytest.approx(returns.mean(), abs=0.01)
         assert int(row.split("|")[6]) == int((returns < 1000).sum())  # InvertedPendulum: return = steps until it falls
 

@@ -277,8 +277,29 @@ def test_assistive_env_without_assistive_gym_says_how_to_install():
         pytest.skip("assistive_gym is installed: there is no error to show")
     msg = bad()  # the default env, FeedingSawyer-v1
     assert "FeedingSawyer-v1 is an Assistive Gym env" in msg and "not installed" in msg
-    assert "pip install --no-deps git+https://github.com/Healthcare-Robotics/assistive-gym.git" in msg
-    assert "README" in msg
+    assert "bash scripts/install_assistive_gym.sh" in msg
+
+
+@pytest.mark.parametrize("module", [v, collect_experts], ids=["vlbirl_sac_assistive", "collect_experts"])
+@pytest.mark.parametrize(
+    "failure",
+    [ModuleNotFoundError("No module named 'keras'"), OSError("Cannot load URDF file.\n(pybullet says more)")],
+    ids=["keras-missing", "mesh-missing"],
+)
+def test_an_assistive_env_that_fails_to_build_is_one_line_naming_the_installer(monkeypatch, module, failure, capsys):
+    """What an Assistive Gym installed without our compatibility edits raises inside gym.make (Keras imported at
+    module level; a URDF whose mesh is missing): one line that names the error and the installer, no traceback."""
+
+    def make(env_id):
+        raise failure
+
+    monkeypatch.setitem(sys.modules, "assistive_gym", types.ModuleType("assistive_gym"))
+    monkeypatch.setitem(sys.modules, "gym", SimpleNamespace(make=make))
+    with pytest.raises((v.EnvError, SystemExit)) as caught:
+        module.make_base_env("FeedingSawyer-v1")
+    msg = str(caught.value)
+    assert "\n" not in msg and type(failure).__name__ in msg and str(failure).splitlines()[0] in msg
+    assert "could not make FeedingSawyer-v1" in msg and "bash scripts/install_assistive_gym.sh" in msg
 
 
 def test_missing_demos_name_the_sac_command(tmp_path):
@@ -357,5 +378,5 @@ def test_collect_experts_without_assistive_gym_says_how_to_install(tmp_path):
     proc = run_script("collect_experts.py", *flags, check=False)
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "FeedingSawyer-v1 is an Assistive Gym env" in proc.stderr
-    assert "git+https://github.com/Healthcare-Robotics/assistive-gym.git" in proc.stderr
+    assert "bash scripts/install_assistive_gym.sh" in proc.stderr
     assert not os.path.exists(out) and not runs.exists()
