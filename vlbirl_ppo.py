@@ -92,6 +92,9 @@ class Args:
     grad_penalty: float = 0.0
     """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs, as DAC's:
     our addition, off here as in the paper (10, which the TD3 script needs, made LunarLander worse: 0.84 against 1.02)"""
+    absorbing_reward: Literal["learned", "floor"] = "learned"
+    """with absorbing states, R_phi's mean at s_abs: learned (by the reward loss), or floor (set at each IRL update to
+    the lowest mean R_phi gives a learner pair of the batch: s_abs is no better than the learner's worst move)"""
     paper_exact: bool = False
     """the paper's objective and handling as written: --termination paper, --mean-coef 0, --grad-penalty 0 (overrides
     those flags)"""
@@ -474,6 +477,9 @@ def irl_update(
     reward_optimizer.step()
 
     mu, n_e = info["mu"].detach(), len(e_obs)
+    if reward_net.absorbing and args.absorbing_reward == "floor":  # R_phi(s_abs) := the learner's worst pair's
+        with torch.no_grad():
+            reward_net.out_absorbing[0] = mu[n_e:][l_obs[:, -1] == 0].min()
     return {
         "losses/classifier_loss": c_loss.detach(),
         "losses/reward_loss": r_loss.detach(),
