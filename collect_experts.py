@@ -233,7 +233,7 @@ def make_base_env(env_id: str) -> gym.Env:
         env = old_gym.make(f"assistive_gym:{name}")
     except Exception as e:  # a dependency it imports late (Keras, ray), a missing mesh, an id it does not know
         message = str(e).splitlines()[0] if str(e) else ""
-        sys.exit("error: " + f"Assistive Gym could not make {name} ({type(e).__name__}: {message}): {ASSISTIVE_INSTALL}")
+        sys.exit(f"error: Assistive Gym could not make {name} ({type(e).__name__}: {message}): {ASSISTIVE_INSTALL}")
     return AssistiveGymAdapter(env, name)
 
 
