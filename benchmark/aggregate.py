@@ -5,6 +5,10 @@
   each column is in bold; a method that Welch's t-test (p < 0.01) does not tell apart from the best has a dagger.
 - The same for the normalized score (random 0, expert 1), for the learned reward's Pearson and Spearman
   correlation with the true reward, and for reward transfer (a fresh learner on the frozen learned reward).
+- The paper's own figures beside ours (its Tables 1-3: VLB-IRL, its expert and random, and VLB-IRL's normalized
+  score by those), since our experts differ from the paper's.
+- Sample efficiency: env steps until a run's periodic evaluation first reaches 0.9 of the way from random to the
+  expert, per method.
 - Learning curves (evaluation return against env steps) and the ILE curve, mean and spread over seeds, from
   each run's TensorBoard log.
 
@@ -28,10 +32,11 @@ import tyro  # noqa: E402
 from scipy.stats import ttest_ind  # noqa: E402
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
 
-METHODS = ("vlbirl", "gail", "airl", "bc")
+METHODS = ("vlbirl", "vlbirl_paper", "gail", "airl", "bc")
 TRANSFER = ("vlbirl_transfer", "airl_transfer")
 LABELS = {
     "vlbirl": "VLB-IRL",
+    "vlbirl_paper": "VLB-IRL --paper-exact",
     "gail": "GAIL",
     "airl": "AIRL",
     "bc": "BC",
@@ -39,6 +44,26 @@ LABELS = {
     "airl_transfer": "AIRL reward_test, fresh learner",
 }
 ALPHA = 0.01
+DEMOS = ("optimal", "noisy", "optimal-1", "optimal-4")
+PAPER = {  # the paper's Tables 1 (optimal), 2 (noisy) and 3 (Assistive Gym): (VLB-IRL, its expert, random), mean, std
+    "optimal": {
+        "LunarLander-v3": ((267.99, 10.85), (266.67, 12.73), -195.92),
+        "Hopper-v4": ((3588.41, 6.22), (3606.22, 4.06), 21.94),
+        "Walker2d-v4": ((4779.76, 32.25), (4835.76, 52.30), 1.16),
+        "HalfCheetah-v4": ((9677.64, 76.64), (9714.77, 154.35), -282.06),
+        "Ant-v4": ((5422.10, 83.02), (5547.41, 1376.67), -59.50),
+        "FeedingSawyer-v1": ((88.11, 52.95), (117.74, 30.42), -106.39),
+        "BedBathingSawyer-v1": ((10.86, 13.94), (67.60, 37.22), -21.42),
+        "ScratchItchSawyer-v1": ((11.94, 24.44), (61.64, 29.16), -31.74),
+    },
+    "noisy": {
+        "LunarLander-v3": ((237.61, 7.66), (240.60, 45.68), -195.92),
+        "Hopper-v4": ((2786.22, 13.57), (2409.77, 9.80), 21.94),
+        "Walker2d-v4": ((3694.82, 117.15), (3873.86, 165.73), 1.16),
+        "HalfCheetah-v4": ((3375.81, 109.29), (2948.79, 383.29), -282.06),
+        "Ant-v4": ((5125.00, 121.72), (4588.19, 1258.34), -59.50),
+    },
+}
 
 
 @dataclass
@@ -113,6 +138,56 @@ def table(runs: list[dict], envs: list[str], methods, key: str, digits: int, tes
             rs = [r for r in runs if r["env_id"] == env]
             expert.append(f"{rs[0]['expert_return_mean']:.1f} +- {rs[0]['expert_return_std']:.1f}" if rs else "-")
         lines.append("| expert | " + " | ".join(expert) + " |")
+    return "\n".join(lines)
+
+
+def with_paper(table_text: str, envs: list[str], demos: str, normalized: bool) -> str:
+    """A table of ours with the paper's figures for the same column below it."""
+    rows = paper_rows(envs, demos).splitlines()
+    keep = [r for r in rows if ("normalized" in r) == normalized]
+    return table_text + ("\n" + "\n".join(keep) if keep and any(c.strip() != "-" for c in keep[0].split("|")[2:-1]) else "")
+
+
+def paper_rows(envs: list[str], demos: str) -> str:
+    """The paper's VLB-IRL, its expert, and VLB-IRL's normalized score by its own random and expert."""
+    figures = PAPER.get(demos, {})
+    cells = {"VLB-IRL": [], "expert": [], "VLB-IRL normalized": []}
+    for env in envs:
+        if env not in figures:
+            for row in cells.values():
+                row.append("-")
+            continue
+        (vlb, vlb_std), (expert, expert_std), random = figures[env]
+        cells["VLB-IRL"].append(f"{vlb:.1f} +- {vlb_std:.1f}")
+        cells["expert"].append(f"{expert:.1f} +- {expert_std:.1f}")
+        cells["VLB-IRL normalized"].append(f"{(vlb - random) / (expert - random):.3f}")
+    return "\n".join(f"| paper: {name} | " + " | ".join(row) + " |" for name, row in cells.items())
+
+
+def steps_to_reach(run: dict, fraction: float = 0.9) -> float:
+    """Env steps until the run's periodic evaluation first reached `fraction` of the way from random to its expert;
+    inf if it never did."""
+    steps, returns = scalars(run["run_dir"], "eval/return_mean")
+    goal = run["random_return_mean"] + fraction * (run["expert_return_mean"] - run["random_return_mean"])
+    reached = np.flatnonzero(returns >= goal)
+    return float(steps[reached[0]]) if len(reached) else math.inf
+
+
+def efficiency_table(runs: list[dict], envs: list[str], methods) -> str:
+    """Per method and env: the median over seeds of steps_to_reach, and how many seeds reached 0.9."""
+    lines = ["| method | " + " | ".join(envs) + " |", "| --- |" + " --- |" * len(envs)]
+    for m in methods:
+        cells = []
+        for env in envs:
+            steps = [steps_to_reach(r) for r in runs if r["method"] == m and r["env_id"] == env]
+            reached = [x for x in steps if math.isfinite(x)]
+            if not steps:
+                cells.append("-")
+            elif not reached:
+                cells.append(f"not reached (0/{len(steps)})")
+            else:
+                cells.append(f"{np.median(reached):,.0f} ({len(reached)}/{len(steps)})")
+        lines.append(f"| {LABELS.get(m, m)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -197,7 +272,7 @@ if __name__ == "__main__":
     doc += [f"{len(runs)} runs, {total / 3600:.2f} h of run time in all. Each number: mean +- std over seeds of the"]
     doc += ["best checkpoint's true return over its final evaluation (a run count in parentheses where it is not 3)."]
     doc += [f"**Bold**: the best method; †: not different from it by Welch's t-test at p < {ALPHA}.", ""]
-    for demos in ("optimal", "noisy"):
+    for demos in DEMOS:
         rs = [r for r in runs if r["demos"] == demos]
         if not rs:
             continue
@@ -207,9 +282,22 @@ if __name__ == "__main__":
             steps_range([r["total_timesteps"] for r in rs if r["env_id"] == e and r["method"] != "bc"]) + f" ({e})"
             for e in envs
         )
-        doc += [f"## {demos.capitalize()} demonstrations", "", f"Env steps per run: {steps}; BC takes none.", ""]
-        doc += ["### True return", "", table(rs, envs, methods, "eval_return_mean", 1, True), ""]
-        doc += ["### Normalized score (random 0, expert 1)", "", table(rs, envs, methods, "normalized_score", 3, True), ""]
+        doc += [
+            f"## {demos.capitalize().replace('-', ', first ')} demonstrations",
+            "",
+            f"Env steps per run: {steps}; BC takes none.",
+            "",
+        ]
+        true_return = with_paper(table(rs, envs, methods, "eval_return_mean", 1, True), envs, demos, False)
+        normalized = with_paper(table(rs, envs, methods, "normalized_score", 3, True), envs, demos, True)
+        doc += ["### True return", "", true_return, ""]
+        doc += ["### Normalized score (random 0, expert 1)", "", normalized, ""]
+        doc += ["Rows `paper:` are the paper's own figures (its Tables 1-3), after 1M env steps, with its own experts;"]
+        doc += ["the normalized score compares across the two (ours by our expert, the paper's by its expert).", ""]
+        doc += ["### Sample efficiency: env steps to 0.9 of the expert", ""]
+        doc += ["The first periodic evaluation at or above random + 0.9 (expert - random); median over the seeds that"]
+        doc += ["reached it (how many did, of how many runs).", ""]
+        doc += [efficiency_table(rs, envs, [m for m in methods if m != "bc"]), ""]
         doc += ["### Learned reward against the true reward", ""]
         doc += ["Over the demonstrations, 50 random-action episodes and the run's 50 final-evaluation episodes. Pearson:", ""]
         irl = [m for m in methods if m != "bc"]

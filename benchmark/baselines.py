@@ -61,6 +61,8 @@ class Args:
     """the gymnasium environment id"""
     expert_data: str | None = None
     """the demonstration file (default: experts/{env_id}.npz), written by collect_experts.py"""
+    num_expert_episodes: int | None = None
+    """use only the first this many demonstration episodes (default: all)"""
     total_timesteps: int = 1_000_000
     """environment steps of the learner (gail, airl, airl_transfer)"""
     seed: int = 1
@@ -116,9 +118,10 @@ def fail(message: str):
     sys.exit(2)
 
 
-def load_transitions(path: str, env: gym.Env) -> "tuple[Transitions, dict[str, np.ndarray]]":
-    """collect_experts.py's demonstrations (full or compact layout) as imitation's Transitions, and the raw arrays.
-    `dones` are the terminations only: an episode cut by the time limit is not done (its value bootstraps)."""
+def load_transitions(path: str, env: gym.Env, num_episodes: int | None = None) -> "tuple[Transitions, dict[str, np.ndarray]]":
+    """collect_experts.py's demonstrations (full or compact layout) as imitation's Transitions, and the raw arrays;
+    the first `num_episodes` episodes only, if given. `dones` are the terminations only: an episode cut by the time
+    limit is not done (its value bootstraps)."""
     if not os.path.exists(path):
         fail(f"no demonstrations at {path}; make them with `python collect_experts.py --env-id {env.spec.id} --output {path}`")
     with np.load(path, allow_pickle=False) as f:
@@ -131,6 +134,12 @@ def load_transitions(path: str, env: gym.Env) -> "tuple[Transitions, dict[str, n
         data["next_obs"] = np.empty_like(data["obs"])
         data["next_obs"][:-1] = data["obs"][1:]
         data["next_obs"][np.cumsum(data["episode_lengths"]) - 1] = data["final_obs"]
+    if num_episodes is not None:
+        if not 1 <= num_episodes <= len(data["episode_lengths"]):
+            fail(f"--num-expert-episodes {num_episodes}: {path} holds {len(data['episode_lengths'])} episodes")
+        rows = int(data["episode_lengths"][:num_episodes].sum())
+        for k in ("obs", "actions", "next_obs", "rewards", "terminations", "truncations"):
+            data[k] = data[k][:rows]
     acts = data["actions"].astype(np.int64) if isinstance(env.action_space, gym.spaces.Discrete) else data["actions"]
     transitions = Transitions(
         obs=data["obs"],
@@ -229,7 +238,7 @@ if __name__ == "__main__":
         probe = gym.make(args.env_id)
     except gym.error.Error as e:
         fail(f"cannot make --env-id {args.env_id}: {e}")
-    demos, data = load_transitions(args.expert_data, probe)
+    demos, data = load_transitions(args.expert_data, probe, args.num_expert_episodes)
     batch = args.bc_batch_size if args.method == "bc" else args.demo_batch_size
     if args.method != "airl_transfer" and batch > len(demos):
         fail(f"{args.expert_data} holds {len(demos)} transitions, fewer than a batch ({batch}): use more demonstrations")

@@ -1,4 +1,4 @@
-"""The paper's comparison as one command: methods x environments x demonstrations (optimal, noisy) x seeds.
+"""The paper's comparison as one command: methods x environments x demonstrations x seeds.
 
 Each cell is one run of a VLB-IRL script or of benchmark/baselines.py, in its own folder
 `{out}/runs/{env}/{demos}/{method}/seed{n}/`, with its log (log.txt) and the run folder that writes summary.json.
@@ -7,8 +7,15 @@ failed or was stopped is run again in a new run folder beside the old one (nothi
 methods train a fresh learner on the frozen reward of the same cell's vlbirl (best.pt) or airl (reward.pt) run.
 At the end it runs `python benchmark/aggregate.py --grid {out} --out {tables}` for the tables and plots.
 
-    python benchmark/grid.py --budget reduced --jobs 2      # this machine, 2 CPU cores
-    python benchmark/grid.py --budget full                  # the paper's 1M env steps
+Demonstrations: optimal (experts/{env}.npz), noisy (experts/{env}-noisy.npz), and the few-demonstration regime
+optimal-1, optimal-4 (the first 1 or 4 episodes of the optimal file, --num-expert-episodes). Methods: vlbirl (its
+defaults), vlbirl_paper (--paper-exact), gail, airl, bc, and the two reward transfers. `--stage N` picks the cells of
+one stage of the medium grid (STAGES below, in the order they are run); each cell is one process that writes its own
+summary.json, so a grid resumes after any stop, on this machine or a cluster:
+
+    python benchmark/grid.py --budget medium --stage 1 --jobs 2                  # this machine, 2 CPU cores
+    python benchmark/grid.py --budget full --stage 1 --executor slurm --slurm-partition cpu --jobs 100
+    python benchmark/grid.py --budget reduced                                    # the old two-hour grid
 """
 
 import glob
@@ -25,37 +32,64 @@ import torch
 import tyro
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-METHODS = ("vlbirl", "gail", "airl", "bc", "vlbirl_transfer", "airl_transfer")
+METHODS = ("vlbirl", "vlbirl_paper", "gail", "airl", "bc", "vlbirl_transfer", "airl_transfer")
 DEPENDS = {"vlbirl_transfer": "vlbirl", "airl_transfer": "airl"}
-BUDGETS = {  # env steps per run; the reduced one runs in about two hours on 2 CPU cores (README, "Benchmark grid")
-    "reduced": {"InvertedPendulum-v4": 15_000, "Hopper-v4": 25_000, "LunarLander-v3": 150_000},
-    "full": {"InvertedPendulum-v4": 1_000_000, "Hopper-v4": 1_000_000, "LunarLander-v3": 1_000_000},
+DEMOS = ("optimal", "noisy", "optimal-1", "optimal-4")
+MUJOCO = ["Hopper-v4", "Walker2d-v4", "HalfCheetah-v4", "Ant-v4"]
+ASSISTIVE = ["FeedingSawyer-v1", "BedBathingSawyer-v1", "ScratchItchSawyer-v1"]
+BUDGETS = {  # env steps per run (README, "Benchmark grid")
+    "reduced": {"InvertedPendulum-v4": 15_000, "Hopper-v4": 25_000, "LunarLander-v3": 150_000},  # ~2 h on 2 cores
+    "medium": {"InvertedPendulum-v4": 30_000, **dict.fromkeys(MUJOCO, 300_000), "LunarLander-v3": 1_000_000}
+    | dict.fromkeys(ASSISTIVE, 300_000),  # decides the paper's question on 2 CPU cores, a few hours a run
+    "full": dict.fromkeys(["InvertedPendulum-v4", *MUJOCO, "LunarLander-v3", *ASSISTIVE], 1_000_000),  # the paper's
 }
-EVAL_FREQ = {"reduced": 5_000, "full": 10_000}
+EVAL_FREQ = {"reduced": 5_000, "medium": 10_000, "full": 10_000}
+CORE = ["vlbirl", "gail", "airl", "bc"]
+STAGES = {  # the medium grid's order: (envs, demos, methods, seeds); the README's tables say which are done
+    1: (MUJOCO + ["LunarLander-v3"], ["optimal"], CORE, [1]),
+    2: (MUJOCO + ["LunarLander-v3"], ["optimal"], CORE, [2, 3]),
+    3: (MUJOCO + ["LunarLander-v3"], ["noisy"], CORE, [1, 2, 3]),
+    4: (MUJOCO + ["LunarLander-v3"], ["optimal", "noisy"], ["vlbirl_paper", "vlbirl_transfer", "airl_transfer"], [1, 2, 3]),
+    5: (["Hopper-v4", "Walker2d-v4"], ["optimal-1", "optimal-4"], ["vlbirl", "gail"], [1, 2, 3]),
+    6: (ASSISTIVE, ["optimal"], CORE, [1, 2, 3]),  # once their experts ship (issue 16)
+}
 
 
 @dataclass
 class Args:
-    budget: Literal["reduced", "full"] = "reduced"
-    """env steps per run: the paper's (full) or what 2 CPU cores run in about two hours (reduced)"""
+    budget: Literal["reduced", "medium", "full"] = "reduced"
+    """env steps per run: the paper's 1M (full), what decides the comparison on 2 CPU cores (medium: 300k MuJoCo,
+    1M LunarLander, 30k InvertedPendulum), or a two-hour grid (reduced)"""
+    stage: int | None = None
+    """one stage of STAGES in benchmark/grid.py (1: optimal demos, seed 1, VLB-IRL GAIL AIRL BC on the four MuJoCo
+    envs and LunarLander; 2: seeds 2-3; 3: noisy demos; 4: --paper-exact and the transfers; 5: 1 and 4 demos;
+    6: Assistive Gym); it replaces --envs, --demos, --methods and --seeds"""
     envs: list[str] = field(default_factory=lambda: ["InvertedPendulum-v4", "Hopper-v4", "LunarLander-v3"])
     """environment ids; others need --steps"""
-    demos: list[Literal["optimal", "noisy"]] = field(default_factory=lambda: ["optimal", "noisy"])
-    """demonstration kinds: experts/{env}.npz and experts/{env}-noisy.npz"""
-    methods: list[str] = field(default_factory=lambda: list(METHODS))
-    """methods, of vlbirl gail airl bc vlbirl_transfer airl_transfer"""
+    demos: list[Literal["optimal", "noisy", "optimal-1", "optimal-4"]] = field(default_factory=lambda: ["optimal", "noisy"])
+    """demonstration kinds: experts/{env}.npz, experts/{env}-noisy.npz, or the first 1 or 4 optimal episodes"""
+    methods: list[str] = field(default_factory=lambda: ["vlbirl", "gail", "airl", "bc", "vlbirl_transfer", "airl_transfer"])
+    """methods, of vlbirl vlbirl_paper gail airl bc vlbirl_transfer airl_transfer"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
     """seeds of each cell"""
     steps: int | None = None
     """env steps of every run (default: the budget's per env)"""
     jobs: int = 1
-    """runs at a time (one torch thread each)"""
+    """runs at a time (one torch thread each); with --executor slurm, the jobs queued at once"""
     out: str = "benchmark/results/grid"
     """the grid's folder"""
     tables: str = "benchmark/results"
     """where benchmark/aggregate.py writes the tables and plots at the end"""
     dry_run: bool = False
     """print the commands of the cells left to run, and run nothing"""
+    executor: Literal["local", "submitit-local", "slurm"] = "local"
+    """how cells run: subprocesses here (local), jobs of submitit's local executor, or Slurm jobs through submitit"""
+    slurm_partition: str | None = None
+    """--executor slurm: the partition"""
+    slurm_time_min: int = 24 * 60
+    """--executor slurm (and submitit-local): a job's time limit, minutes"""
+    cpus_per_task: int = 1
+    """--executor slurm: CPUs per job (the runs use one torch thread)"""
 
 
 def script_for(env_id: str) -> str:
@@ -77,21 +111,81 @@ def finished(cell: str) -> str | None:
     return summaries[-1] if summaries else None
 
 
+def demo_file(env_id: str, demos: str) -> str:
+    return f"experts/{env_id}{'-noisy' if demos == 'noisy' else ''}.npz"
+
+
 def command(args: Args, env_id: str, demos: str, method: str, seed: int, steps: int) -> list[str] | None:
     """The cell's command line; None while the run it transfers a reward from has not finished."""
-    data = f"experts/{env_id}{'' if demos == 'optimal' else '-noisy'}.npz"
     cell = cell_dir(args.out, env_id, demos, method, seed)
-    common = ["--env-id", env_id, "--expert-data", data, "--total-timesteps", str(steps), "--seed", str(seed)]
-    common += ["--runs-dir", cell, "--exp-name", method, "--eval-freq", str(EVAL_FREQ[args.budget])]
+    common = ["--env-id", env_id, "--expert-data", demo_file(env_id, demos), "--total-timesteps", str(steps)]
+    common += ["--seed", str(seed), "--runs-dir", cell, "--exp-name", method, "--eval-freq", str(EVAL_FREQ[args.budget])]
+    if demos.startswith("optimal-"):
+        common += ["--num-expert-episodes", demos.split("-")[1]]
     if method in DEPENDS:
         source = finished(cell_dir(args.out, env_id, demos, DEPENDS[method], seed))
         if source is None:
             return None
         reward = os.path.join(os.path.dirname(source), "best.pt" if method == "vlbirl_transfer" else "reward.pt")
         common += ["--reward-checkpoint", reward]
+    if method == "vlbirl_paper":
+        return [sys.executable, script_for(env_id), *common, "--paper-exact"]
     if method in ("vlbirl", "vlbirl_transfer"):
         return [sys.executable, script_for(env_id), *common]
     return [sys.executable, "benchmark/baselines.py", "--method", method, *common]
+
+
+def run_cell(cmd: list[str], log_path: str, env: dict) -> int:
+    """One cell: its process, its output appended to its log.txt; what a submitit job runs. Returns the exit status."""
+    with open(log_path, "a") as log:
+        log.write(f"$ {' '.join(cmd)}\n")
+        log.flush()
+        return subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO).returncode
+
+
+class Launcher:
+    """Starts cells and says when one has ended: subprocesses here (local), or jobs through submitit, on its local
+    executor (submitit-local) or on Slurm. The loop below is the same for all three."""
+
+    def __init__(self, args: Args):
+        self.executor = None
+        if args.executor != "local":
+            import submitit  # requirements-baselines.txt
+
+            folder = os.path.join(args.out, "submitit")  # each job's stdout, stderr and pickles, by job id
+            if args.executor == "slurm":
+                self.executor = submitit.AutoExecutor(folder=folder, cluster="slurm")
+                self.executor.update_parameters(
+                    name="vlbirl-grid",
+                    timeout_min=args.slurm_time_min,
+                    cpus_per_task=args.cpus_per_task,
+                    slurm_partition=args.slurm_partition,
+                )
+            else:
+                self.executor = submitit.LocalExecutor(folder=folder)
+                self.executor.update_parameters(timeout_min=args.slurm_time_min)
+
+    def start(self, cmd: list[str], log_path: str, env: dict):
+        if self.executor is not None:
+            return self.executor.submit(run_cell, cmd, log_path, env)
+        log = open(log_path, "a")
+        log.write(f"$ {' '.join(cmd)}\n")
+        log.flush()
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log
+
+    def exit_status(self, handle) -> int | None:
+        """None while the cell runs; its exit status once it has ended (-1 for a job that submitit saw fail)."""
+        if self.executor is None:
+            proc, log = handle
+            if proc.poll() is not None:
+                log.close()
+            return proc.poll()
+        if not handle.done():
+            return None
+        try:
+            return handle.result()
+        except Exception:  # killed, timed out, or lost by the scheduler: the job's own log says why
+            return -1
 
 
 def machine() -> dict:
@@ -107,6 +201,12 @@ def machine() -> dict:
 
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    if args.stage is not None:
+        if args.stage not in STAGES:
+            sys.exit(f"error: no --stage {args.stage}; the stages are {' '.join(map(str, STAGES))}")
+        args.envs, args.demos, args.methods, args.seeds = (list(x) for x in STAGES[args.stage])
+    if args.executor == "slurm" and not args.slurm_partition:
+        sys.exit("error: --executor slurm needs --slurm-partition (sinfo lists your cluster's)")
     unknown = sorted(set(args.methods) - set(METHODS))
     if unknown:
         sys.exit(f"error: unknown --methods {' '.join(unknown)}; choose from {' '.join(METHODS)}")
@@ -115,7 +215,7 @@ if __name__ == "__main__":
         sys.exit(f"error: no {args.budget} budget for {' '.join(missing)}; give --steps")
     for env_id in args.envs:
         for demos in args.demos:
-            data = os.path.join(REPO, f"experts/{env_id}{'' if demos == 'optimal' else '-noisy'}.npz")
+            data = os.path.join(REPO, demo_file(env_id, demos))
             if not os.path.exists(data):
                 sys.exit(f"error: no {demos} demonstrations {data}; make them with collect_experts.py (README)")
     os.chdir(REPO)
@@ -148,15 +248,16 @@ if __name__ == "__main__":
 
     save_record()
     env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}  # gymnasium's "-v4 is out of date"
+    launcher = Launcher(args)
     running, failed, done, start = {}, [], 0, time.time()
     while pending or running:
-        for cell, (proc, log) in list(running.items()):
-            if proc.poll() is not None:
-                log.close()
+        for cell, handle in list(running.items()):
+            returncode = launcher.exit_status(handle)
+            if returncode is not None:
                 del running[cell]
                 done += 1
-                status = "done" if proc.returncode == 0 else f"FAILED (exit {proc.returncode}, see its log.txt)"
-                if proc.returncode != 0:
+                status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see its log.txt)"
+                if returncode != 0:
                     failed.append(cell)
                 record["runs_done"] = done - len(failed)
                 save_record()
@@ -178,10 +279,7 @@ if __name__ == "__main__":
             pending.remove(cell)
             folder = cell_dir(args.out, *cell)
             os.makedirs(folder, exist_ok=True)
-            log = open(os.path.join(folder, "log.txt"), "a")
-            log.write(f"$ {' '.join(cmd)}\n")
-            log.flush()
-            running[cell] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log)
+            running[cell] = launcher.start(cmd, os.path.join(folder, "log.txt"), env)
         if pending and not running:  # what is left waits on runs that are not in this grid
             for cell in pending:
                 print(f"skipped {' '.join(map(str, cell))}: no finished {DEPENDS[cell[2]]} run to take its reward from")

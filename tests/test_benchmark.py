@@ -150,6 +150,34 @@ def test_grid_skips_finished_cells_and_chains_transfers(tmp_path):
     assert f"--reward-checkpoint {os.path.join(run_dir, 'best.pt')}" in proc.stdout
 
 
+def test_grid_medium_stages_name_their_cells():
+    flags = ("--budget", "medium", "--out", "/nonexistent/grid", "--dry-run")
+    stage1 = run_script("benchmark/grid.py", *flags, "--stage", "1").stdout
+    assert stage1.splitlines()[0] == "20 runs to go in /nonexistent/grid"  # 5 envs x VLB-IRL, GAIL, AIRL, BC x seed 1
+    assert "vlbirl_td3.py --env-id Walker2d-v4 --expert-data experts/Walker2d-v4.npz --total-timesteps 300000" in stage1
+    assert "--method gail --env-id LunarLander-v3 --expert-data experts/LunarLander-v3.npz --total-timesteps 1000000" in stage1
+    stage4 = run_script("benchmark/grid.py", *flags, "--stage", "4").stdout
+    assert "experts/Ant-v4-noisy.npz --total-timesteps 300000 --seed 3" in stage4 and "--paper-exact" in stage4
+    stage5 = run_script("benchmark/grid.py", *flags, "--stage", "5").stdout
+    assert stage5.splitlines()[0] == "24 runs to go in /nonexistent/grid"  # 2 envs x 2 demo counts x 2 methods x 3
+    assert "experts/Hopper-v4.npz --total-timesteps 300000 --seed 1" in stage5 and "--num-expert-episodes 1" in stage5
+    assert "no --stage 9" in error_line("benchmark/grid.py", *flags, "--stage", "9")
+    assert "--slurm-partition" in error_line("benchmark/grid.py", *flags, "--executor", "slurm")
+
+
+def test_grid_runs_a_cell_through_submitits_local_executor_and_resumes(tmp_path):
+    out = str(tmp_path / "grid")
+    flags = ("--envs", TINY_ENV, "--methods", "vlbirl", "--demos", "optimal", "--seeds", "1", "--steps", "600")
+    flags += ("--out", out, "--tables", str(tmp_path / "tables"), "--executor", "submitit-local")
+    proc = run_script("benchmark/grid.py", *flags)
+    assert "optimal vlbirl 1: done" in proc.stdout and "0 failed" in proc.stdout
+    (summary,) = glob.glob(os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1), "*", "summary.json"))
+    with open(summary) as f:
+        assert json.load(f)["total_timesteps"] == 600
+    assert glob.glob(os.path.join(out, "submitit", "*_result.pkl"))  # it went through submitit's job machinery
+    assert run_script("benchmark/grid.py", *flags).stdout.splitlines()[0] == f"0 runs to go in {out}"
+
+
 def test_grid_bad_input():
     assert "unknown --methods dagger" in error_line("benchmark/grid.py", "--methods", "vlbirl", "dagger", "--dry-run")
     assert "give --steps" in error_line("benchmark/grid.py", "--envs", "Walker2d-v4", "--dry-run")
@@ -204,6 +232,23 @@ def test_aggregate_marks_the_best_and_the_methods_welch_cannot_tell_apart(tmp_pa
         assert len(f.read().splitlines()) == 13
     for png in ("curves_optimal.png", "ile_optimal.png"):
         assert os.path.getsize(os.path.join(out, png)) > 5000
+
+
+def test_aggregate_shows_the_papers_figures_and_the_steps_to_reach_the_expert(tmp_path):
+    gdir, out = str(tmp_path / "grid"), str(tmp_path / "results")
+    fake_run(gdir, "Hopper-v4", "optimal", "vlbirl", 1, 95.0, [10.0, 89.0, 95.0])  # 0.9 of the expert at step 3000
+    fake_run(gdir, "Hopper-v4", "optimal", "vlbirl", 2, 92.0, [50.0, 92.0, 91.0])  # at step 2000
+    fake_run(gdir, "Hopper-v4", "optimal", "gail", 1, 60.0, [20.0, 60.0, 40.0])  # never
+    fake_run(gdir, "Hopper-v4", "optimal-1", "vlbirl", 1, 30.0, [10.0, 30.0])
+    run_script("benchmark/aggregate.py", "--grid", gdir, "--out", out)
+    with open(os.path.join(out, "tables.md")) as f:
+        text = f.read()
+    optimal = text.split("## Optimal demonstrations")[1].split("## Optimal, first 1 demonstrations")[0]
+    assert "| paper: VLB-IRL | 3588.4 +- 6.2 |" in optimal and "| paper: expert | 3606.2 +- 4.1 |" in optimal
+    assert f"| paper: VLB-IRL normalized | {(3588.41 - 21.94) / (3606.22 - 21.94):.3f} |" in optimal
+    efficiency = optimal.split("### Sample efficiency")[1].split("###")[0]
+    assert "| VLB-IRL | 2,500 (2/2) |" in efficiency and "| GAIL | not reached (0/1) |" in efficiency
+    assert "## Optimal, first 1 demonstrations" in text  # the few-demonstration cells get their own tables
 
 
 def test_welch_p():
