@@ -12,7 +12,7 @@ one on-policy loop), so that it depends on no other script of the project.
     python collect_experts.py --env-id Reacher-v4 --algo sac --total-timesteps 100000 --hidden-sizes 256 256
 
 A training run keeps the best deterministic checkpoint seen at its evaluations and records the demonstrations from
-it. The demonstration file format is documented in the README ("Demonstration files").
+it. The demonstration file format is documented in experts/README.md ("Demonstration files").
 """
 
 import copy
@@ -40,7 +40,7 @@ from torch.utils.tensorboard import SummaryWriter
 @dataclass
 class Args:
     env_id: str = "Hopper-v4"
-    """the gymnasium environment id, or an Assistive Gym one (FeedingSawyer-v1, ...; README, "Assistive Gym")"""
+    """the gymnasium environment id, or an Assistive Gym one (FeedingSawyer-v1, ...; docs/assistive_gym.md)"""
     algo: Literal["td3", "sac", "ppo", "a2c"] = "td3"
     """the expert's learning algorithm: td3 (optimal continuous), sac (Assistive Gym), ppo (optimal discrete, noisy
     continuous), a2c (noisy discrete)"""
@@ -54,7 +54,7 @@ class Args:
     """the demonstration file (default: experts/{env_id}.npz); the expert checkpoint goes beside it as .pt"""
     compact: bool = False
     """store next_obs only as each episode's final observation (final_obs): the rest is obs shifted within an
-    episode, so the file is about half as large (README, "Demonstration files"); the VLB-IRL scripts read both"""
+    episode, so the file is about half as large (experts/README.md, "Demonstration files"); the VLB-IRL scripts read both"""
     from_checkpoint: str | None = None
     """record demonstrations from this expert checkpoint (.pt) instead of training"""
     resume: str | None = None
@@ -174,7 +174,7 @@ def resolve_defaults(args: Args) -> Args:
 
 ASSISTIVE_TASKS = ("Feeding", "BedBathing", "ScratchItch", "Drinking", "Dressing", "ArmManipulation")
 ASSISTIVE_EPISODE_STEPS = 200  # every Assistive Gym episode lasts exactly this long
-ASSISTIVE_INSTALL = 'install it with `bash scripts/install_assistive_gym.sh` (README, "Assistive Gym")'
+ASSISTIVE_INSTALL = "install it with `bash scripts/install_assistive_gym.sh` (docs/assistive_gym.md)"
 
 
 class AssistiveGymAdapter(gym.Env):

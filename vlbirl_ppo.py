@@ -1,18 +1,18 @@
 """VLB-IRL with a PPO learner, for discrete-action tasks (LunarLander).
 
 Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui and Doshi). Read beside
-`ALGORITHM.md`, which fixes how this project reads the paper's equations. In short:
+`docs/paper.md`, which says how this project reads the paper's equations. In short:
 
-- C_theta(s, a), the classifier, gives the "true" optimality p(O=1 | s, a) = sigmoid(C_theta(s, a)) (Eq. classifier).
+- C_theta(s, a), the classifier, gives the "true" optimality p(O=1 | s, a) = sigmoid(C_theta(s, a)) (Eq. (7)).
 - R_phi(s, a) = N(mu, sigma^2) is the learned reward; a sample is r = mu + sigma * eps (reparameterisation).
-- q(O=1 | r) = sigmoid(r + gamma * V(s') - V(s)) (Eq. advantage_optimality), or sigmoid(r) with `--optimality reward`.
-- R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. objective, read with sigmoid(A) for the
+- q(O=1 | r) = sigmoid(r + gamma * V(s') - V(s)) (Eq. (10)), or sigmoid(r) with `--optimality reward`.
+- R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. (11), read with sigmoid(A) for the
   paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
 - PPO learns on r from R_phi, recomputed after each reward update; the environment reward is only logged and evaluated.
 - Discrete actions enter C_theta and R_phi one-hot. B is a FIFO of past rollouts, apart from PPO's on-policy batch.
 - Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination absorbing`,
   Kostrikov et al. 2019), the mean penalty `--mean-coef` and a gradient penalty on C_theta `--grad-penalty`; the
-  README ("Where episodes end") says why and what each does.
+  docs/paper.md ("Where episodes end") says why and what each does.
 
     python vlbirl_ppo.py --env-id LunarLander-v3
     python vlbirl_ppo.py --resume runs/LunarLander-v3__vlbirl_ppo__1__1797400000   # go on after a stop
@@ -75,11 +75,11 @@ class Args:
     progress_freq: float = 10.0
     """seconds between progress lines (step, SPS, ETA, last returns) when stdout is a terminal; 0 for none"""
 
-    # VLB-IRL (ALGORITHM.md; Appendix tables for the reward and classifier networks)
+    # VLB-IRL (docs/paper.md; the Appendix tables for the reward and classifier networks)
     optimality: Literal["advantage", "reward"] = "advantage"
-    """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
+    """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. (10)) or sigmoid(r) (Eq. (8))"""
     var_coef: float = 0.01
-    """lambda: weight of the Var(r) penalty of Eq. objective"""
+    """lambda: weight of the Var(r) penalty of Eq. (11)"""
     termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
     """at a true termination: absorbing, go on in an absorbing state s_abs whose reward R_phi learns (Kostrikov et al.
     2019; our addition: InvertedPendulum balances, 1.00 against 0.02); paper, stop bootstrapping (the paper's);
@@ -258,7 +258,7 @@ class Agent(nn.Module):
         self.critic = mlp([obs_dim - absorbing, *hidden, 1], activation=nn.Tanh)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        """V(s), the V of Eq. advantage_optimality (at s_abs, see `with_absorbing_value`)."""
+        """V(s), the V of Eq. (10) (at s_abs, see `with_absorbing_value`)."""
         return self.critic(env_features(obs, self.absorbing)).squeeze(-1)
 
     def dist(self, obs: torch.Tensor) -> torch.distributions.Categorical:
@@ -270,7 +270,7 @@ class Agent(nn.Module):
 
 
 class Classifier(nn.Module):
-    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. classifier)."""
+    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. (7))."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
@@ -378,8 +378,8 @@ def classifier_loss(expert_logits: torch.Tensor, learner_logits: torch.Tensor) -
 def optimality_logits(
     r: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, terminations: torch.Tensor, gamma: float, optimality: str
 ) -> torch.Tensor:
-    """The logit of q(O=1 | r): r + gamma (1 - terminated) V(s') - V(s) (Eq. advantage_optimality) or r (Eq.
-    instant_reward_optimality). V is the learner's, and is held fixed here."""
+    """The logit of q(O=1 | r): r + gamma (1 - terminated) V(s') - V(s) (Eq. (10)) or r (Eq. (8)).
+    V is the learner's, and is held fixed here."""
     if optimality == "reward":
         return r
     return r + gamma * (1.0 - terminations) * v_next.detach() - v.detach()
@@ -399,12 +399,12 @@ def reward_loss(
     mean_coef: float = 0.0,
     mean_penalty: str = "each",
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """Algorithm 1, line 8, Eq. objective: mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
+    """Algorithm 1, line 8, Eq. (11): mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
 
     r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
     closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
     `mean_coef` > 0 adds the mean penalty, not in the paper: mean_coef (E[mu])^2 ("mean") or mean_coef E[mu^2]
-    ("each") (README, "Where episodes end")."""
+    ("each") (docs/paper.md, "Where episodes end")."""
     r, mu, sigma = reward_net.sample(obs, actions)
     q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
     kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
@@ -444,7 +444,7 @@ def irl_update(
     learner's V. Returns the figures to log, as tensors (read once an iteration, not at every update)."""
     e_obs, e_actions, e_next_obs, e_terminations = expert_batch
     l_obs, l_actions, l_next_obs, l_terminations = learner_batch
-    # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. classifier)
+    # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. (7))
     expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
     c_loss = classifier_loss(expert_logits, learner_logits)
     gp = gradient_penalty(classifier, e_obs, e_actions, l_obs, l_actions) if args.grad_penalty > 0 else torch.zeros(())
@@ -452,7 +452,7 @@ def irl_update(
     (c_loss + args.grad_penalty * gp).backward()
     classifier_optimizer.step()
 
-    # Algorithm 1, line 8: update R_phi by Eq. objective on the expert and the learner pairs together
+    # Algorithm 1, line 8: update R_phi by Eq. (11) on the expert and the learner pairs together
     obs, actions = torch.cat([e_obs, l_obs]), torch.cat([e_actions, l_actions])
     next_obs, terminations = torch.cat([e_next_obs, l_next_obs]), torch.cat([e_terminations, l_terminations])
     with torch.no_grad():
@@ -613,7 +613,7 @@ def load_reward_net(path: str, args: Args, obs_dim: int, act_dim: int, device: t
 # Demonstrations and evaluation
 # ---------------------------------------------------------------------------------------------------------------
 
-DEMO_KEYS = (  # and next_obs, or in the compact layout final_obs (README, "Demonstration files")
+DEMO_KEYS = (  # and next_obs, or in the compact layout final_obs (experts/README.md, "Demonstration files")
     "obs",
     "actions",
     "rewards",
@@ -924,7 +924,7 @@ if __name__ == "__main__":
     a_0 = torch.zeros(n_actions, device=device)  # the absorbing state's one action (the nets read none there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
-        """V(s), PPO's critic, the V of Eq. advantage_optimality and of GAE (computed at s_abs, which no rollout visits)."""
+        """V(s), PPO's critic, the V of Eq. (10) and of GAE (computed at s_abs, which no rollout visits)."""
         return with_absorbing_value(agent.value(obs), obs, reward_net, args.gamma)
 
     def checkpoint(step: int) -> dict:
@@ -1110,7 +1110,7 @@ if __name__ == "__main__":
     returns, learner_transitions = evaluate(agent, args.env_id, final_seeds, absorbing, video_folder)
     random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds, absorbing)
     # The best checkpoint's R_phi against the true reward, on a fixed set of transitions: the demonstrations, the
-    # random-action episodes and the final evaluation's episodes (README, "Judging the learned reward")
+    # random-action episodes and the final evaluation's episodes (docs/metrics.md, "Judging the learned reward")
     reward_net.load_state_dict(best["reward_net"])
     agreement = reward_agreement(reward_net, [demos, random_transitions, learner_transitions], n_actions, device)
     expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())

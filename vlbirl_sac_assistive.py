@@ -1,20 +1,20 @@
 """VLB-IRL with a SAC learner, for Assistive Gym (FeedingSawyer, BedBathingSawyer, ScratchItchSawyer, Sec. 5.2).
 
 Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui and Doshi). Read beside
-`ALGORITHM.md`, which fixes how this project reads the paper's equations. In short:
+`docs/paper.md`, which says how this project reads the paper's equations. In short:
 
-- C_theta(s, a), the classifier, gives the "true" optimality p(O=1 | s, a) = sigmoid(C_theta(s, a)) (Eq. classifier).
+- C_theta(s, a), the classifier, gives the "true" optimality p(O=1 | s, a) = sigmoid(C_theta(s, a)) (Eq. (7)).
 - R_phi(s, a) = N(mu, sigma^2) is the learned reward; a sample is r = mu + sigma * eps (reparameterisation).
-- q(O=1 | r) = sigmoid(r + gamma * V(s') - V(s)) (Eq. advantage_optimality), or sigmoid(r) with `--optimality reward`.
-- R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. objective, read with sigmoid(A) for the
+- q(O=1 | r) = sigmoid(r + gamma * V(s') - V(s)) (Eq. (10)), or sigmoid(r) with `--optimality reward`.
+- R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. (11), read with sigmoid(A) for the
   paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
 - SAC learns on r from R_phi, recomputed at every update; the environment reward is only logged and evaluated.
   V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), is SAC's soft value.
-- Assistive Gym (old `gym` 0.21 API, installed from GitHub: README, "Assistive Gym") is adapted to gymnasium; any
+- Assistive Gym (old `gym` 0.21 API, installed from GitHub: docs/assistive_gym.md) is adapted to gymnasium; any
   gymnasium continuous-control env works as well, e.g. the robot-arm task Reacher-v4, whose demonstrations ship.
 - Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination absorbing`,
   Kostrikov et al. 2019), the mean penalty `--mean-coef`, a gradient penalty on C_theta `--grad-penalty`, and noise on
-  the expert actions that C_theta sees `--expert-noise`; the README ("Where episodes end") says why and what each does.
+  the expert actions that C_theta sees `--expert-noise`; the docs/paper.md ("Where episodes end") says why and what each does.
 
     python vlbirl_sac_assistive.py --env-id FeedingSawyer-v1
     python vlbirl_sac_assistive.py --env-id Reacher-v4
@@ -78,11 +78,11 @@ class Args:
     progress_freq: float = 10.0
     """seconds between progress lines (step, SPS, ETA, last returns) when stdout is a terminal; 0 for none"""
 
-    # VLB-IRL (ALGORITHM.md; Appendix tables for the reward and classifier networks)
+    # VLB-IRL (docs/paper.md; the Appendix tables for the reward and classifier networks)
     optimality: Literal["advantage", "reward"] = "advantage"
-    """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. advantage_optimality) or sigmoid(r) (Eq. instant_reward_optimality)"""
+    """q(O|r): sigmoid(r + gamma V(s') - V(s)) (Eq. (10)) or sigmoid(r) (Eq. (8))"""
     var_coef: float = 0.01
-    """lambda: weight of the Var(r) penalty of Eq. objective"""
+    """lambda: weight of the Var(r) penalty of Eq. (11)"""
     termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
     """at a true termination: absorbing, go on in an absorbing state s_abs whose reward R_phi learns (Kostrikov et al.
     2019; our addition: InvertedPendulum balances, 1.00 against 0.02); paper, stop bootstrapping (the paper's);
@@ -172,7 +172,7 @@ def resolve_defaults(args: Args) -> Args:
 
 ASSISTIVE_TASKS = ("Feeding", "BedBathing", "ScratchItch", "Drinking", "Dressing", "ArmManipulation")
 ASSISTIVE_EPISODE_STEPS = 200  # every Assistive Gym episode lasts exactly this long
-ASSISTIVE_INSTALL = 'install it with `bash scripts/install_assistive_gym.sh` (README, "Assistive Gym")'
+ASSISTIVE_INSTALL = "install it with `bash scripts/install_assistive_gym.sh` (docs/assistive_gym.md)"
 
 
 class EnvError(RuntimeError):
@@ -378,7 +378,7 @@ class TwinQ(nn.Module):
 
 
 class Classifier(nn.Module):
-    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. classifier)."""
+    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. (7))."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
@@ -477,8 +477,8 @@ def classifier_loss(expert_logits: torch.Tensor, learner_logits: torch.Tensor) -
 def optimality_logits(
     r: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, terminations: torch.Tensor, gamma: float, optimality: str
 ) -> torch.Tensor:
-    """The logit of q(O=1 | r): r + gamma (1 - terminated) V(s') - V(s) (Eq. advantage_optimality) or r (Eq.
-    instant_reward_optimality). V is the learner's, and is held fixed here."""
+    """The logit of q(O=1 | r): r + gamma (1 - terminated) V(s') - V(s) (Eq. (10)) or r (Eq. (8)).
+    V is the learner's, and is held fixed here."""
     if optimality == "reward":
         return r
     return r + gamma * (1.0 - terminations) * v_next.detach() - v.detach()
@@ -498,12 +498,12 @@ def reward_loss(
     mean_coef: float = 0.0,
     mean_penalty: str = "each",
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """Algorithm 1, line 8, Eq. objective: mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
+    """Algorithm 1, line 8, Eq. (11): mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
 
     r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
     closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
     `mean_coef` > 0 adds the mean penalty, not in the paper: mean_coef (E[mu])^2 ("mean") or mean_coef E[mu^2]
-    ("each") (README, "Where episodes end")."""
+    ("each") (docs/paper.md, "Where episodes end")."""
     r, mu, sigma = reward_net.sample(obs, actions)
     q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
     kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
@@ -543,7 +543,7 @@ def irl_update(
     learner's V. Returns the figures to log, as tensors (read once an iteration, not at every update)."""
     e_obs, e_actions, e_next_obs, e_terminations = expert_batch
     l_obs, l_actions, l_next_obs, l_terminations = learner_batch
-    # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. classifier)
+    # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. (7))
     expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
     c_loss = classifier_loss(expert_logits, learner_logits)
     gp = gradient_penalty(classifier, e_obs, e_actions, l_obs, l_actions) if args.grad_penalty > 0 else torch.zeros(())
@@ -551,7 +551,7 @@ def irl_update(
     (c_loss + args.grad_penalty * gp).backward()
     classifier_optimizer.step()
 
-    # Algorithm 1, line 8: update R_phi by Eq. objective on the expert and the learner pairs together
+    # Algorithm 1, line 8: update R_phi by Eq. (11) on the expert and the learner pairs together
     obs, actions = torch.cat([e_obs, l_obs]), torch.cat([e_actions, l_actions])
     next_obs, terminations = torch.cat([e_next_obs, l_next_obs]), torch.cat([e_terminations, l_terminations])
     with torch.no_grad():
@@ -605,8 +605,8 @@ def sac_critic_loss(qf: TwinQ, obs, actions, target_q) -> torch.Tensor:
 
 
 def soft_value(actor: Actor, qf: TwinQ, obs: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
-    """SAC's V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), one sample: the V of Eq.
-    advantage_optimality (with the online critics), and of the soft target (with the target critics)."""
+    """SAC's V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), one sample: the V of
+    Eq. (10) (with the online critics), and of the soft target (with the target critics)."""
     actions, log_prob = actor.sample(obs)
     return qf(obs, actions).min(0).values - alpha * log_prob
 
@@ -703,7 +703,7 @@ def load_reward_net(path: str, args: Args, obs_dim: int, act_dim: int, device: t
 # Demonstrations and evaluation
 # ---------------------------------------------------------------------------------------------------------------
 
-DEMO_KEYS = (  # and next_obs, or in the compact layout final_obs (README, "Demonstration files")
+DEMO_KEYS = (  # and next_obs, or in the compact layout final_obs (experts/README.md, "Demonstration files")
     "obs",
     "actions",
     "rewards",
@@ -1048,7 +1048,7 @@ if __name__ == "__main__":
     a_0 = np.zeros(act_dim, dtype=np.float32)  # the absorbing state's one action (the nets read none there)
 
     def value(obs: torch.Tensor) -> torch.Tensor:
-        """SAC's soft V(s) = min(Q1, Q2)(s, a) - alpha log pi(a|s), a ~ pi, the V of Eq. advantage_optimality (computed
+        """SAC's soft V(s) = min(Q1, Q2)(s, a) - alpha log pi(a|s), a ~ pi, the V of Eq. (10) (computed
         at s_abs)."""
         return with_absorbing_value(soft_value(actor, qf, obs, log_alpha.exp()), obs, reward_net, args.gamma)
 
@@ -1237,7 +1237,7 @@ if __name__ == "__main__":
     returns, successes, learner_transitions = evaluate(actor, args.env_id, final_seeds, absorbing, video_folder)
     random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds, absorbing)
     # The best checkpoint's R_phi against the true reward, on a fixed set of transitions: the demonstrations, the
-    # random-action episodes and the final evaluation's episodes (README, "Judging the learned reward")
+    # random-action episodes and the final evaluation's episodes (docs/metrics.md, "Judging the learned reward")
     reward_net.load_state_dict(best["reward_net"])
     agreement = reward_agreement(reward_net, [demos, random_transitions, learner_transitions], device)
     expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())

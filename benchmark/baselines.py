@@ -3,7 +3,7 @@
 The same `.npz` demonstrations (converted to imitation's `Transitions`), the same env ids and env-step budget, and
 the same evaluation as the three VLB-IRL scripts: the deterministic policy on the true reward every `--eval-freq`
 steps over the demonstrations' first reset seeds, the best of those kept, then a final evaluation of it over 50
-episodes; `summary.json` has the VLB-IRL scripts' keys. Needs `requirements-baselines.txt` (README, "Baselines").
+episodes; `summary.json` has the VLB-IRL scripts' keys. Needs `requirements-baselines.txt` (benchmark/README.md, "Baselines").
 
 - gail, airl: a Stable-Baselines3 PPO generator; imitation's BasicRewardNet / BasicShapedRewardNet discriminator.
   AIRL's reward is saved (reward.pt) as its unshaped `reward_test`, the one meant to transfer.
@@ -227,7 +227,10 @@ def load_reward(path: str, venv, env_id: str) -> "RewardNet":
 if __name__ == "__main__":
     args = tyro.cli(Args)
     if MISSING:
-        fail(f'the baselines need imitation and stable-baselines3 ({MISSING}): install them as README, "Baselines" says')
+        fail(
+            f"the baselines need imitation and stable-baselines3 ({MISSING}): "
+            'install them as benchmark/README.md ("Baselines") says'
+        )
     args.expert_data = args.expert_data or f"experts/{args.env_id}.npz"
     args.exp_name = args.exp_name or args.method
     random.seed(args.seed)

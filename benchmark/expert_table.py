@@ -1,4 +1,4 @@
-"""Print the README's table of the shipped demonstrations, read from experts/*.npz and their metadata.
+"""Print experts/README.md's table of the shipped demonstrations, read from experts/*.npz and their metadata.
 
 python benchmark/expert_table.py
 """

@@ -37,7 +37,7 @@ DEPENDS = {"vlbirl_transfer": "vlbirl", "airl_transfer": "airl"}
 DEMOS = ("optimal", "noisy", "optimal-1", "optimal-4")
 MUJOCO = ["Hopper-v4", "Walker2d-v4", "HalfCheetah-v4", "Ant-v4"]
 ASSISTIVE = ["FeedingSawyer-v1", "BedBathingSawyer-v1", "ScratchItchSawyer-v1"]
-BUDGETS = {  # env steps per run (README, "Benchmark grid")
+BUDGETS = {  # env steps per run (benchmark/README.md, "Benchmark grid")
     "reduced": {"InvertedPendulum-v4": 15_000, "Hopper-v4": 25_000, "LunarLander-v3": 150_000},  # ~2 h on 2 cores
     "medium": {"InvertedPendulum-v4": 30_000, **dict.fromkeys(MUJOCO, 300_000), "LunarLander-v3": 1_000_000}
     | dict.fromkeys(ASSISTIVE, 300_000),  # decides the paper's question on 2 CPU cores, a few hours a run
@@ -45,7 +45,7 @@ BUDGETS = {  # env steps per run (README, "Benchmark grid")
 }
 EVAL_FREQ = {"reduced": 5_000, "medium": 10_000, "full": 10_000}
 CORE = ["vlbirl", "gail", "airl", "bc"]
-STAGES = {  # the medium grid's order: (envs, demos, methods, seeds); the README's tables say which are done
+STAGES = {  # the medium grid's order: (envs, demos, methods, seeds); benchmark/README.md says which are done
     1: (MUJOCO + ["LunarLander-v3"], ["optimal"], CORE, [1]),
     2: (MUJOCO + ["LunarLander-v3"], ["optimal"], CORE, [2, 3]),
     3: (MUJOCO + ["LunarLander-v3"], ["noisy"], CORE, [1, 2, 3]),
@@ -217,7 +217,7 @@ if __name__ == "__main__":
         for demos in args.demos:
             data = os.path.join(REPO, demo_file(env_id, demos))
             if not os.path.exists(data):
-                sys.exit(f"error: no {demos} demonstrations {data}; make them with collect_experts.py (README)")
+                sys.exit(f"error: no {demos} demonstrations {data}; make them with collect_experts.py (experts/README.md)")
     os.chdir(REPO)
     os.makedirs(args.out, exist_ok=True)
 

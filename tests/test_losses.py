@@ -303,7 +303,7 @@ def test_td3_target_takes_the_smaller_of_the_two_target_critics():
 
 
 def test_the_kl_term_alone_trains_mu_and_sigma_through_the_reparameterised_sample():
-    """Without the variance and mean penalties, the gradient of Eq. (objective) must still reach both heads of R_phi:
+    """Without the variance and mean penalties, the gradient of Eq. (11) must still reach both heads of R_phi:
     a sample that were detached from mu and sigma would leave them without any."""
     classifier, reward_net, _, _ = nets()
     obs, act, next_obs = batch(64)
