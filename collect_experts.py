@@ -26,7 +26,7 @@ import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -37,27 +37,30 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 
+def shown(text: str, metavar: str):
+    """--help's "(default: ...)" for a flag whose default follows from others (tyro would print None)."""
+    return tyro.conf.arg(metavar=metavar, help_behavior_hint=f"(default: {text})")
+
+
 @dataclass
 class Args:
     env_id: str = "Hopper-v4"
     """the gymnasium environment id, or an Assistive Gym one (FeedingSawyer-v1, ...; docs/assistive_gym.md)"""
     algo: Literal["td3", "sac", "ppo", "a2c"] = "td3"
-    """the expert's learning algorithm: td3 (optimal continuous), sac (Assistive Gym), ppo (optimal discrete, noisy
-    continuous), a2c (noisy discrete)"""
+    """td3: optimal continuous experts; sac: Assistive Gym; ppo: optimal discrete, noisy continuous; a2c: noisy discrete"""
     total_timesteps: int = 1_000_000
     """environment steps of expert training"""
     learning_starts: int = 10_000
     """steps of uniformly random actions before the first update"""
-    num_episodes: int | None = None
-    """demonstration episodes to record (default: 25, sac 50 as in the paper's Assistive Gym experiments)"""
-    output: str | None = None
-    """the demonstration file (default: experts/{env_id}.npz); the expert checkpoint goes beside it as .pt"""
+    num_episodes: Annotated[int | None, shown("25, sac 50 as in the paper's Assistive Gym experiments", "INT")] = None
+    """demonstration episodes to record"""
+    output: Annotated[str | None, shown("experts/{env-id}.npz", "PATH")] = None
+    """the demonstration file; the expert checkpoint goes beside it as .pt"""
     compact: bool = False
-    """store next_obs only as each episode's final observation (final_obs): the rest is obs shifted within an
-    episode, so the file is about half as large (experts/README.md, "Demonstration files"); the VLB-IRL scripts read both"""
-    from_checkpoint: str | None = None
+    """store next_obs only at each episode's end (final_obs): half the file; the VLB-IRL scripts read both layouts"""
+    from_checkpoint: Annotated[str | None, shown("off", "PATH")] = None
     """record demonstrations from this expert checkpoint (.pt) instead of training"""
-    resume: str | None = None
+    resume: Annotated[str | None, shown("off", "RUN_DIR")] = None
     """a run folder (runs/...) whose last training checkpoint to resume from"""
     overwrite: bool = False
     """allow replacing an existing demonstration file and its checkpoint"""
@@ -78,20 +81,21 @@ class Args:
     eval_episodes: int = 10
     """episodes per evaluation"""
     keep_evaluated: bool = False
-    """also keep the policy of every evaluation, as evaluated/{step}.pt in the run folder, to choose among them
-    later on more episodes than one evaluation has (the best of many short evaluations is often a lucky one)"""
+    """keep every evaluation's policy as evaluated/{step}.pt, to rank them on more episodes (rank_experts.py)"""
     checkpoint_freq: int = 50_000
     """write a resumable training checkpoint every this many steps"""
     log_freq: int = 5_000
     """print progress every this many steps"""
 
     # shared by the learners; None takes the --algo's default (ALGO_DEFAULTS)
-    hidden_sizes: tuple[int, ...] | None = None
-    """hidden layer sizes (default: td3 [256,256], sac [512,512] as the paper's, ppo and a2c [64,64])"""
-    learning_rate: float | None = None
-    """learning rate (default: td3 and sac 3e-4, ppo 3e-4, a2c 7e-4)"""
-    gamma: float | None = None
-    """discount factor (default: td3 and sac 0.99, ppo 0.999, a2c 0.995)"""
+    hidden_sizes: Annotated[
+        tuple[int, ...] | None, shown("td3 [256,256], sac [512,512] as the paper's, ppo and a2c [64,64]", "INT [INT ...]")
+    ] = None
+    """hidden layer sizes"""
+    learning_rate: Annotated[float | None, shown("td3 and sac 3e-4, ppo 3e-4, a2c 7e-4", "FLOAT")] = None
+    """learning rate"""
+    gamma: Annotated[float | None, shown("td3 and sac 0.99, ppo 0.999, a2c 0.995", "FLOAT")] = None
+    """discount factor"""
 
     # TD3, with the settings of Fujimoto et al.'s reference code (about twice as fast on a CPU as [400, 300]),
     # and SAC, with Stable-Baselines3's, as the paper's Assistive Gym experts
@@ -101,9 +105,8 @@ class Args:
     """minibatch size of each update"""
     buffer_size: int = 1_000_000
     """replay buffer capacity"""
-    exploration_noise: float | None = None
-    """std of the Gaussian exploration noise, in units of half the action range (default: td3 0.1; sac 0.2, the
-    paper's action noise, added to the policy's sample)"""
+    exploration_noise: Annotated[float | None, shown("td3 0.1; sac 0.2, the paper's action noise", "FLOAT")] = None
+    """std of the Gaussian exploration noise, in half action ranges (sac: added to the policy's sample)"""
     policy_noise: float = 0.2
     """std of the target policy smoothing noise"""
     noise_clip: float = 0.5
@@ -116,29 +119,28 @@ class Args:
     """SAC: tune the temperature to keep the policy's entropy at -dim(A)"""
 
     # PPO and A2C (RL Baselines3 Zoo's LunarLander settings), over a vector of environments
-    num_envs: int | None = None
-    """parallel environments (default: ppo 16, a2c 8)"""
-    num_steps: int | None = None
-    """steps per environment per rollout (default: ppo 1024, a2c 5)"""
-    gae_lambda: float | None = None
-    """GAE lambda (default: ppo 0.98, a2c 1.0)"""
+    num_envs: Annotated[int | None, shown("ppo 16, a2c 8", "INT")] = None
+    """parallel environments"""
+    num_steps: Annotated[int | None, shown("ppo 1024, a2c 5", "INT")] = None
+    """steps per environment per rollout"""
+    gae_lambda: Annotated[float | None, shown("ppo 0.98, a2c 1.0", "FLOAT")] = None
+    """GAE lambda"""
     update_epochs: int = 4
     """PPO epochs over each rollout (A2C: one gradient step per rollout)"""
     minibatch_size: int = 64
     """PPO minibatch size (A2C: the whole rollout)"""
     clip_coef: float = 0.2
     """PPO's clipping of the probability ratio"""
-    ent_coef: float | None = None
-    """entropy bonus coefficient (default: ppo 0.01, a2c 1e-5)"""
+    ent_coef: Annotated[float | None, shown("ppo 0.01, a2c 1e-5", "FLOAT")] = None
+    """entropy bonus coefficient"""
     vf_coef: float = 0.5
     """value loss coefficient"""
     max_grad_norm: float = 0.5
     """gradient norm clip"""
-    normalize_obs: bool | None = None
-    """normalise observations by running statistics, kept in the checkpoint (default: on for continuous actions)"""
-    normalize_reward: bool | None = None
-    """scale the rewards of the value targets by a running std of the discounted return, as RL Zoo's PPO MuJoCo
-    experts do (default: on for continuous actions); episode returns and demonstrations keep the true reward"""
+    normalize_obs: Annotated[bool | None, shown("on for continuous actions", "{True,False}")] = None
+    """normalise observations by running statistics, kept in the checkpoint"""
+    normalize_reward: Annotated[bool | None, shown("on for continuous actions", "{True,False}")] = None
+    """scale value targets by a running std of the discounted return, as RL Zoo's PPO (returns stay true)"""
 
 
 ALGO_DEFAULTS = {

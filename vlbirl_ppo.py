@@ -29,7 +29,7 @@ import sys
 import time
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Literal
+from typing import Annotated, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -40,14 +40,19 @@ from torch import nn
 from torch.utils.tensorboard import SummaryWriter
 
 
+def shown(text: str, metavar: str):
+    """--help's "(default: ...)" for a flag whose default follows from others (tyro would print None)."""
+    return tyro.conf.arg(metavar=metavar, help_behavior_hint=f"(default: {text})")
+
+
 @dataclass
 class Args:
     env_id: str = "LunarLander-v3"
     """the gymnasium environment id (LunarLander-v2 is gone from gymnasium 1.x)"""
-    expert_data: str | None = None
-    """the demonstration file (default: experts/{env_id}.npz), written by collect_experts.py"""
-    num_expert_episodes: int | None = None
-    """use only the first this many demonstration episodes (default: all)"""
+    expert_data: Annotated[str | None, shown("experts/{env-id}.npz", "PATH")] = None
+    """the demonstration file, written by collect_experts.py"""
+    num_expert_episodes: Annotated[int | None, shown("all", "INT")] = None
+    """use only the first this many demonstration episodes"""
     total_timesteps: int = 1_000_000
     """environment steps of the learner"""
     seed: int = 1
@@ -68,7 +73,7 @@ class Args:
     """record the first episode of the final evaluation (needs `pip install moviepy`)"""
     save_model: bool = False
     """also save the last networks and optimizers (runs/.../final.pt); the best checkpoint is always saved"""
-    resume: str | None = None
+    resume: Annotated[str | None, shown("off", "RUN_DIR")] = None
     """continue a stopped run from its folder's resume.pt, to the same or a larger --total-timesteps"""
     checkpoint_freq: int = 20_000
     """write resume.pt (everything --resume needs) every this many env steps, and at the end"""
@@ -81,23 +86,17 @@ class Args:
     var_coef: float = 0.01
     """lambda: weight of the Var(r) penalty of Eq. (11)"""
     termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
-    """at a true termination: absorbing, go on in an absorbing state s_abs whose reward R_phi learns (Kostrikov et al.
-    2019; our addition: InvertedPendulum balances, 1.00 against 0.02); paper, stop bootstrapping (the paper's);
-    ignore, bootstrap from s' as at a time limit (Hopper collapsed)"""
+    """at a true termination: absorbing (a learned absorbing state, as DAC; ours), paper (stop bootstrapping), ignore"""
     mean_coef: float = 0.1
-    """weight of the mean penalty on R_phi's mu: our addition, 0 is the paper's (then the reward drifts without end)"""
+    """weight of the mean penalty on R_phi's mu (ours; 0: the paper's, and the reward drifts without end)"""
     mean_penalty: Literal["mean", "each"] = "each"
-    """each: mean_coef E[mu^2], every reward pulled to 0 (bounds the drift); mean: mean_coef (E[mu])^2, only the
-    batch's mean reward (expert and learner rewards then drift apart without bound)"""
+    """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 0.0
-    """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs, as DAC's:
-    our addition, off here as in the paper (10, which the TD3 script needs, made LunarLander worse: 0.84 against 1.02)"""
+    """weight of DAC's gradient penalty on expert-learner interpolates (ours; 0 here, as the paper: 10 hurt LunarLander)"""
     absorbing_reward: Literal["learned", "floor"] = "learned"
-    """with absorbing states, R_phi's mean at s_abs: learned (by the reward loss), or floor (set at each IRL update to
-    the lowest mean R_phi gives a learner pair of the batch: s_abs is no better than the learner's worst move)"""
+    """R_phi's mean at s_abs: learned by the reward loss, or floor (the batch's worst learner pair, at each update)"""
     paper_exact: bool = False
-    """the paper's objective and handling as written: --termination paper, --mean-coef 0, --grad-penalty 0 (overrides
-    those flags)"""
+    """the paper as written: --termination paper --mean-coef 0 --grad-penalty 0 (overrides those flags)"""
     policy_reward: Literal["mean", "sample"] = "mean"
     """the reward PPO learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
     irl_hidden_sizes: tuple[int, ...] = (16, 16)
@@ -110,9 +109,8 @@ class Args:
     """expert and learner minibatch size of each classifier and reward update (each side; paper, LunarLander: 64)"""
     irl_updates: int = 20
     """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
-    reward_checkpoint: str | None = None
-    """reward transfer: a VLB-IRL run's best.pt (or final.pt) whose R_phi, frozen, a fresh learner trains on (Algorithm
-    1 without lines 5-8: no classifier or reward updates)"""
+    reward_checkpoint: Annotated[str | None, shown("off", "PATH")] = None
+    """reward transfer: a fresh learner on the frozen R_phi of a VLB-IRL run's best.pt (Algorithm 1 without 5-8)"""
     buffer_size: int = 100_000
     """capacity of B, the FIFO of past learner rollouts that the classifier and reward net sample (Appendix)"""
 

@@ -28,7 +28,7 @@ import sys
 import time
 import warnings
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Literal
+from typing import Annotated, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -39,14 +39,19 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 
+def shown(text: str, metavar: str):
+    """--help's "(default: ...)" for a flag whose default follows from others (tyro would print None)."""
+    return tyro.conf.arg(metavar=metavar, help_behavior_hint=f"(default: {text})")
+
+
 @dataclass
 class Args:
     env_id: str = "Hopper-v4"
     """the gymnasium environment id"""
-    expert_data: str | None = None
-    """the demonstration file (default: experts/{env_id}.npz), written by collect_experts.py"""
-    num_expert_episodes: int | None = None
-    """use only the first this many demonstration episodes (default: all)"""
+    expert_data: Annotated[str | None, shown("experts/{env-id}.npz", "PATH")] = None
+    """the demonstration file, written by collect_experts.py"""
+    num_expert_episodes: Annotated[int | None, shown("all", "INT")] = None
+    """use only the first this many demonstration episodes"""
     total_timesteps: int = 1_000_000
     """environment steps of the learner"""
     seed: int = 1
@@ -67,7 +72,7 @@ class Args:
     """record the first episode of the final evaluation (needs `pip install moviepy`)"""
     save_model: bool = False
     """also save the last networks and optimizers (runs/.../final.pt); the best checkpoint is always saved"""
-    resume: str | None = None
+    resume: Annotated[str | None, shown("off", "RUN_DIR")] = None
     """continue a stopped run from its folder's resume.pt, to the same or a larger --total-timesteps"""
     checkpoint_freq: int = 20_000
     """write resume.pt (everything --resume needs) every this many env steps, and at the end"""
@@ -80,30 +85,25 @@ class Args:
     var_coef: float = 0.01
     """lambda: weight of the Var(r) penalty of Eq. (11)"""
     termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
-    """at a true termination: absorbing, go on in an absorbing state s_abs whose reward R_phi learns (Kostrikov et al.
-    2019; our addition: InvertedPendulum balances, 1.00 against 0.02); paper, stop bootstrapping (the paper's);
-    ignore, bootstrap from s' as at a time limit (Hopper collapsed)"""
+    """at a true termination: absorbing (a learned absorbing state, as DAC; ours), paper (stop bootstrapping), ignore"""
     mean_coef: float = 0.1
-    """weight of the mean penalty on R_phi's mu: our addition, 0 is the paper's (then the reward drifts without end)"""
+    """weight of the mean penalty on R_phi's mu (ours; 0: the paper's, and the reward drifts without end)"""
     mean_penalty: Literal["mean", "each"] = "each"
-    """each: mean_coef E[mu^2], every reward pulled to 0 (bounds the drift); mean: mean_coef (E[mu])^2, only the
-    batch's mean reward (expert and learner rewards then drift apart without bound)"""
+    """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 10.0
-    """weight of a gradient penalty E[(||grad C_theta|| - 1)^2] on interpolates of expert and learner pairs, as DAC's:
-    our addition, 0 is the paper's (without it InvertedPendulum balanced, then fell again)"""
+    """weight of DAC's gradient penalty E[(||grad C_theta|| - 1)^2] on expert-learner interpolates (ours; 0: paper)"""
     absorbing_reward: Literal["learned", "floor"] = "learned"
-    """with absorbing states, R_phi's mean at s_abs: learned (by the reward loss), or floor (set at each IRL update to
-    the lowest mean R_phi gives a learner pair of the batch: s_abs is no better than the learner's worst move)"""
+    """R_phi's mean at s_abs: learned by the reward loss, or floor (the batch's worst learner pair, at each update)"""
     expert_noise: bool = False
-    """add the learner's exploration noise to the expert actions that C_theta sees: our addition, off (the paper's;
-    measured worse on InvertedPendulum)"""
+    """add the learner's exploration noise to the expert actions that C_theta sees (ours; off: the paper's)"""
     paper_exact: bool = False
-    """the paper's objective and handling as written: --termination paper, --mean-coef 0, --grad-penalty 0, no
-    --expert-noise (overrides those flags)"""
+    """the paper as written: --termination paper --mean-coef 0 --grad-penalty 0 --no-expert-noise (overrides them)"""
     policy_reward: Literal["mean", "sample"] = "mean"
     """the reward TD3 learns from: mu of R_phi, or a reparameterised sample mu + sigma * eps"""
-    irl_hidden_sizes: tuple[int, ...] | None = None
-    """hidden sizes of classifier and reward net (default: the paper's, [16,16] Hopper, [32,32] others)"""
+    irl_hidden_sizes: Annotated[
+        tuple[int, ...] | None, shown("the paper's, [16,16] Hopper, [32,32] others", "INT [INT ...]")
+    ] = None
+    """hidden sizes of classifier and reward net"""
     classifier_lr: float = 1e-3
     """Adam learning rate of the classifier C_theta"""
     reward_lr: float = 1e-3
@@ -112,29 +112,30 @@ class Args:
     """expert and learner minibatch size of each classifier and reward update (each side)"""
     irl_updates: int = 100
     """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
-    reward_checkpoint: str | None = None
-    """reward transfer: a VLB-IRL run's best.pt (or final.pt) whose R_phi, frozen, a fresh learner trains on (Algorithm
-    1 without lines 5-8: no classifier or reward updates)"""
+    reward_checkpoint: Annotated[str | None, shown("off", "PATH")] = None
+    """reward transfer: a fresh learner on the frozen R_phi of a VLB-IRL run's best.pt (Algorithm 1 without 5-8)"""
 
     # TD3 learner (paper, Appendix table "learner policy ... continuous")
     rollout_steps: int = 1000
     """environment steps per iteration of Algorithm 1 (lines 3-4)"""
     gradient_steps: int = 1000
     """TD3 gradient steps per iteration (Algorithm 1, line 9; Appendix: gradient steps 1000)"""
-    learning_starts: int | None = None
-    """steps of uniformly random actions before the first update (default: 10k, or half of a shorter run)"""
+    learning_starts: Annotated[int | None, shown("10k, or half of a shorter run", "INT")] = None
+    """steps of uniformly random actions before the first update"""
     hidden_sizes: tuple[int, ...] = (400, 300)
     """hidden layer sizes of actor and critics"""
     learning_rate: float = 1e-3
     """Adam learning rate of actor and critics"""
-    gamma: float | None = None
-    """discount factor (default: the paper's, 0.99 Hopper, 0.98 Walker2d, HalfCheetah and Ant, else 0.99)"""
+    gamma: Annotated[
+        float | None, shown("the paper's, 0.99 Hopper, 0.98 Walker2d, HalfCheetah and Ant, else 0.99", "FLOAT")
+    ] = None
+    """discount factor"""
     tau: float = 0.005
     """target network Polyak rate"""
     batch_size: int = 256
     """TD3 minibatch size"""
-    buffer_size: int | None = None
-    """replay buffer B capacity (default: the paper's, 2M Hopper, 200k others)"""
+    buffer_size: Annotated[int | None, shown("the paper's, 2M Hopper, 200k others", "INT")] = None
+    """replay buffer B capacity"""
     exploration_noise: float = 0.2
     """std of the Gaussian exploration noise, in units of half the action range (paper: N(0, 0.2) on actions in [-1, 1])"""
     policy_noise: float = 0.2

@@ -24,7 +24,7 @@ import random
 import sys
 import time
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -53,25 +53,30 @@ except ImportError as e:  # importing this file still works (its tests skip); ru
     MISSING = e  # (annotations that name their types are strings, for the same reason)
 
 
+def shown(text: str, metavar: str):
+    """--help's "(default: ...)" for a flag whose default follows from others (tyro would print None)."""
+    return tyro.conf.arg(metavar=metavar, help_behavior_hint=f"(default: {text})")
+
+
 @dataclass
 class Args:
     method: Literal["gail", "airl", "bc", "airl_transfer"] = "gail"
     """the baseline"""
     env_id: str = "Hopper-v4"
     """the gymnasium environment id"""
-    expert_data: str | None = None
-    """the demonstration file (default: experts/{env_id}.npz), written by collect_experts.py"""
-    num_expert_episodes: int | None = None
-    """use only the first this many demonstration episodes (default: all)"""
+    expert_data: Annotated[str | None, shown("experts/{env-id}.npz", "PATH")] = None
+    """the demonstration file, written by collect_experts.py"""
+    num_expert_episodes: Annotated[int | None, shown("all", "INT")] = None
+    """use only the first this many demonstration episodes"""
     total_timesteps: int = 1_000_000
     """environment steps of the learner (gail, airl, airl_transfer)"""
     seed: int = 1
     """seed of torch, numpy, the envs and the learner"""
-    exp_name: str | None = None
-    """the experiment name, part of the run folder (default: the method)"""
+    exp_name: Annotated[str | None, shown("the method", "STR")] = None
+    """the experiment name, part of the run folder"""
     runs_dir: str = "runs"
     """where run folders runs/{env}__{exp}__{seed}__{time} are made"""
-    reward_checkpoint: str | None = None
+    reward_checkpoint: Annotated[str | None, shown("off", "PATH")] = None
     """airl_transfer: the reward.pt of an airl run"""
     torch_threads: int = 1
     """torch CPU threads"""

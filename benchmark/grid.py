@@ -26,7 +26,7 @@ import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Literal
+from typing import Annotated, Literal
 
 import torch
 import tyro
@@ -55,15 +55,17 @@ STAGES = {  # the medium grid's order: (envs, demos, methods, seeds); benchmark/
 }
 
 
+def shown(text: str, metavar: str):
+    """--help's "(default: ...)" for a flag whose default follows from others (tyro would print None)."""
+    return tyro.conf.arg(metavar=metavar, help_behavior_hint=f"(default: {text})")
+
+
 @dataclass
 class Args:
     budget: Literal["reduced", "medium", "full"] = "reduced"
-    """env steps per run: the paper's 1M (full), what decides the comparison on 2 CPU cores (medium: 300k MuJoCo,
-    1M LunarLander, 30k InvertedPendulum), or a two-hour grid (reduced)"""
-    stage: int | None = None
-    """one stage of STAGES in benchmark/grid.py (1: optimal demos, seed 1, VLB-IRL GAIL AIRL BC on the four MuJoCo
-    envs and LunarLander; 2: seeds 2-3; 3: noisy demos; 4: --paper-exact and the transfers; 5: 1 and 4 demos;
-    6: Assistive Gym); it replaces --envs, --demos, --methods and --seeds"""
+    """env steps per run: full (the paper's 1M), medium (decides it on 2 cores: 300k MuJoCo), reduced (two hours)"""
+    stage: Annotated[int | None, shown("all of --envs, --demos, --methods, --seeds", "INT")] = None
+    """one stage of STAGES in benchmark/grid.py (1: optimal demos, seed 1, five envs; 2: seeds 2-3; 3: noisy; ...)"""
     envs: list[str] = field(default_factory=lambda: ["InvertedPendulum-v4", "Hopper-v4", "LunarLander-v3"])
     """environment ids; others need --steps"""
     demos: list[Literal["optimal", "noisy", "optimal-1", "optimal-4"]] = field(default_factory=lambda: ["optimal", "noisy"])
@@ -72,8 +74,8 @@ class Args:
     """methods, of vlbirl vlbirl_paper gail airl bc vlbirl_transfer airl_transfer"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
     """seeds of each cell"""
-    steps: int | None = None
-    """env steps of every run (default: the budget's per env)"""
+    steps: Annotated[int | None, shown("the budget's, per env", "INT")] = None
+    """env steps of every run"""
     jobs: int = 1
     """runs at a time (one torch thread each); with --executor slurm, the jobs queued at once"""
     out: str = "benchmark/results/grid"
@@ -84,7 +86,7 @@ class Args:
     """print the commands of the cells left to run, and run nothing"""
     executor: Literal["local", "submitit-local", "slurm"] = "local"
     """how cells run: subprocesses here (local), jobs of submitit's local executor, or Slurm jobs through submitit"""
-    slurm_partition: str | None = None
+    slurm_partition: Annotated[str | None, shown("none", "STR")] = None
     """--executor slurm: the partition"""
     slurm_time_min: int = 24 * 60
     """--executor slurm (and submitit-local): a job's time limit, minutes"""

@@ -357,3 +357,26 @@ def test_progress_lines_go_to_a_terminal_and_nowhere_else(tiny_demos, tmp_path):
     warnings_on = {"PYTHONWARNINGS": "default"}
     piped = run_script("vlbirl_td3.py", *flags, "--runs-dir", str(tmp_path / "pipe"), cwd=str(tmp_path), env=warnings_on)
     assert "/600" not in piped.stdout and "out of date" not in piped.stderr
+
+
+# ----- --help -----
+
+HELP_SCRIPTS = ["vlbirl_td3.py", "vlbirl_ppo.py", "vlbirl_sac_assistive.py", "collect_experts.py", "benchmark/grid.py"]
+HELP_SCRIPTS += ["benchmark/baselines.py"]
+
+
+@pytest.mark.parametrize("script", HELP_SCRIPTS)
+def test_help_shows_every_default_and_each_flag_in_one_docstring_line(script):
+    """--help names a real default for every flag (never tyro's "None"), and each Args field has a one-line
+    docstring (tyro keeps a docstring's line breaks, which would break --help's sentences mid-way)."""
+    import ast
+
+    proc = run_script(script, "--help", env={"COLUMNS": "200"})
+    assert "None" not in proc.stdout, [line for line in proc.stdout.splitlines() if "None" in line]
+    with open(os.path.join(ROOT, script)) as f:
+        tree = ast.parse(f.read())
+    args = next(node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args")
+    docs = [st for st in args.body if isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant)]
+    fields = [st for st in args.body if isinstance(st, ast.AnnAssign)]
+    assert len(docs) == len(fields)
+    assert [d.lineno for d in docs] == [d.end_lineno for d in docs], [d.value.value for d in docs if d.end_lineno > d.lineno]
