@@ -36,6 +36,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
+from scipy.stats import pearsonr, spearmanr
 from torch.utils.tensorboard import SummaryWriter
 
 
@@ -557,27 +558,12 @@ def td3_target(reward_net: RewardNet, actor_target: Actor, qf_target: TwinQ, obs
     return rewards + args.gamma * (1.0 - terminations) * next_q
 
 
-def pearson(x: np.ndarray, y: np.ndarray) -> float:
-    """Pearson correlation; NaN where either side is constant (InvertedPendulum's reward is always 1)."""
-    x, y = np.asarray(x, np.float64) - np.mean(x), np.asarray(y, np.float64) - np.mean(y)
-    norm = np.linalg.norm(x) * np.linalg.norm(y)
-    return float(x @ y / norm) if norm > 0 else math.nan
-
-
-def ranks(x: np.ndarray) -> np.ndarray:
-    """Ranks 0..n-1 of x, ties sharing their mean rank (as Spearman's correlation wants)."""
-    order = np.argsort(x, kind="stable")
-    first = np.r_[True, x[order][1:] != x[order][:-1]]  # where each run of equal values starts, in sorted order
-    starts = np.flatnonzero(first)
-    mean_rank = (starts + np.r_[starts[1:], len(x)] - 1) / 2.0
-    out = np.empty(len(x))
-    out[order] = mean_rank[np.cumsum(first) - 1]
-    return out
-
-
-def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman's rank correlation: Pearson's of the ranks."""
-    return pearson(ranks(np.asarray(x)), ranks(np.asarray(y)))
+def correlation(x: np.ndarray, y: np.ndarray, rank: bool = False) -> float:
+    """Pearson's correlation, or Spearman's with `rank` (scipy's); NaN where either side is constant (InvertedPendulum's
+    true reward is always 1)."""
+    if np.ptp(x) == 0 or np.ptp(y) == 0:
+        return math.nan
+    return float((spearmanr if rank else pearsonr)(x, y).statistic)
 
 
 @torch.no_grad()
@@ -585,7 +571,11 @@ def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarr
     """R_phi's mean against the true reward over the given transitions together: Pearson and Spearman correlation."""
     obs, actions, true = (np.concatenate([t[k] for t in transitions]) for k in ("obs", "actions", "rewards"))
     mu = reward_net(*(torch.as_tensor(x, dtype=torch.float32, device=device) for x in (obs, actions)))[0].cpu().numpy()
-    return {"reward_pearson": pearson(mu, true), "reward_spearman": spearman(mu, true), "reward_transitions": len(true)}
+    return {
+        "reward_pearson": correlation(mu, true),
+        "reward_spearman": correlation(mu, true, rank=True),
+        "reward_transitions": len(true),
+    }
 
 
 def load_reward_net(path: str, args: Args, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
@@ -1067,7 +1057,7 @@ if __name__ == "__main__":
         # once an iteration: the last updates' figures
         progress(global_step)
         metrics = {k: float(v) for k, v in irl_info.items() if k != "learner_mu"}
-        metrics["irl/reward_true_corr"] = pearson(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
+        metrics["irl/reward_true_corr"] = correlation(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
         metrics["irl/learner_episode_length"] = np.mean(episode_lengths) if episode_lengths else math.nan
         if absorbing:  # what R_phi, C_theta and V make of s_abs
             with torch.no_grad():

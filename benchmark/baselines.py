@@ -33,7 +33,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from vlbirl_td3 import pearson, spearman  # noqa: E402  (the same correlations as the VLB-IRL scripts')
+from vlbirl_td3 import correlation  # noqa: E402  (the same correlations as the VLB-IRL scripts')
 
 try:
     from imitation.algorithms import bc
@@ -202,8 +202,8 @@ def reward_agreement(reward_net: "RewardNet", transitions: list[dict[str, np.nda
     )
     learned = reward_net.predict(obs, actions, next_obs, dones.astype(bool))
     return {
-        "reward_pearson": pearson(learned, true),
-        "reward_spearman": spearman(learned, true),
+        "reward_pearson": correlation(learned, true),
+        "reward_spearman": correlation(learned, true, rank=True),
         "reward_transitions": len(true),
     }
 

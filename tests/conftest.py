@@ -99,10 +99,10 @@ def assert_same(a, b, where: str = ""):
         assert a == b, where
 
 
-def scalars(run_dir: str) -> dict[str, list[float]]:
-    """Every scalar that a run logged to TensorBoard, by tag, in step order."""
+def scalars(run_dir: str, steps: bool = False) -> dict[str, list]:
+    """Every scalar that a run logged to TensorBoard, by tag, in step order: the values, or (step, value) pairs."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     acc = EventAccumulator(run_dir)
     acc.Reload()
-    return {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+    return {tag: [(e.step, e.value) if steps else e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}

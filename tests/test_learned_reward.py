@@ -8,9 +8,8 @@ import os
 import numpy as np
 import pytest
 import torch
-from conftest import CONTINUOUS_ARM_ENV, DISCRETE_ENV, TINY_ENV, error_line, run_script
+from conftest import CONTINUOUS_ARM_ENV, DISCRETE_ENV, TINY_ENV, error_line, run_script, scalars
 from scipy.stats import pearsonr, spearmanr
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import vlbirl_ppo
 import vlbirl_sac_assistive
@@ -41,13 +40,13 @@ def test_correlations_match_scipy(module):
     rng = np.random.default_rng(0)
     x = rng.integers(0, 5, 200).astype(float)  # many ties
     y = x + rng.normal(0, 2, 200)
-    assert module.pearson(x, y) == pytest.approx(pearsonr(x, y)[0], abs=1e-12)
-    assert module.spearman(x, y) == pytest.approx(spearmanr(x, y)[0], abs=1e-12)
-    np.testing.assert_allclose(module.ranks(np.array([3.0, 1.0, 3.0, 2.0])), [2.5, 0.0, 2.5, 1.0])
+    assert module.correlation(x, y) == pytest.approx(pearsonr(x, y)[0], abs=1e-12)
+    assert module.correlation(x, y, rank=True) == pytest.approx(spearmanr(x, y)[0], abs=1e-12)
     # a monotone but nonlinear learned reward agrees perfectly in rank, not linearly
-    assert module.spearman(np.exp(3 * y), y) == pytest.approx(1.0)
-    assert module.pearson(np.exp(3 * y), y) < 0.9
-    assert np.isnan(module.pearson(np.ones(5), np.arange(5.0)))  # a constant true reward (InvertedPendulum)
+    assert module.correlation(np.exp(3 * y), y, rank=True) == pytest.approx(1.0)
+    assert module.correlation(np.exp(3 * y), y) < 0.9
+    assert np.isnan(module.correlation(np.ones(5), np.arange(5.0)))  # a constant true reward (InvertedPendulum)
+    assert np.isnan(module.correlation(np.arange(5.0), np.ones(5), rank=True))
 
 
 def test_reward_agreement_is_over_all_given_transitions():
@@ -92,9 +91,7 @@ def test_reward_transfer_trains_a_fresh_learner_on_the_frozen_reward(learner, re
     transferred = torch.load(os.path.join(run_dir, "best.pt"), weights_only=True)
     for name, tensor in source_reward.items():  # no reward updates: R_phi is the checkpoint's, bit for bit
         torch.testing.assert_close(transferred["reward_net"][name], tensor, rtol=0, atol=0)
-    acc = EventAccumulator(run_dir)
-    acc.Reload()
-    tags = acc.Tags()["scalars"]
+    tags = scalars(run_dir)
     assert "eval/return_mean" in tags and "irl/reward_true_corr" in tags
     assert "irl/reverse_kl" not in tags and "losses/classifier_loss" not in tags  # Algorithm 1, lines 5-8 left out
     # a transfer run's own best.pt transfers again

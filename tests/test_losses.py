@@ -1,4 +1,4 @@
-"""The losses of vlbirl_td3.py against their closed forms, and where their gradients go."""
+"""The losses of the three VLB-IRL scripts (each its own copy) against their closed forms, and where their gradients go."""
 
 import copy
 import math
@@ -10,16 +10,22 @@ import torch
 from torch.distributions import Bernoulli, kl_divergence
 
 import collect_experts
+import vlbirl_ppo
+import vlbirl_sac_assistive
 import vlbirl_td3 as v
+
+IRL_MODULES = [v, vlbirl_ppo, vlbirl_sac_assistive]  # the IRL core's tests run on each script's own copy
+IRL_IDS = ["td3", "ppo", "sac"]
 
 OBS, ACT = 5, 2
 
 
-def nets(seed: int = 0):
+def nets(seed: int = 0, module=v):
+    """A classifier and reward net of `module` (the IRL core of any of the three scripts), and TD3's actor and critics."""
     torch.manual_seed(seed)
     return (
-        v.Classifier(OBS, ACT, (16, 16)),
-        v.RewardNet(OBS, ACT, (16, 16)),
+        module.Classifier(OBS, ACT, (16, 16)),
+        module.RewardNet(OBS, ACT, (16, 16)),
         v.Actor(OBS, ACT, (32, 32), -np.ones(ACT), np.ones(ACT)),
         v.TwinQ(OBS, ACT, (32, 32)),
     )
@@ -30,26 +36,29 @@ def batch(n: int = 64, seed: int = 0):
     return torch.randn(n, OBS, generator=g), torch.rand(n, ACT, generator=g) * 2 - 1, torch.randn(n, OBS, generator=g)
 
 
-def test_reverse_kl_matches_torch_distributions():
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_reverse_kl_matches_torch_distributions(m):
     g = torch.Generator().manual_seed(1)
     q, p = torch.randn(1000, generator=g) * 3, torch.randn(1000, generator=g) * 3
     expected = kl_divergence(Bernoulli(logits=q), Bernoulli(logits=p))
-    torch.testing.assert_close(v.bernoulli_reverse_kl(q, p), expected, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(m.bernoulli_reverse_kl(q, p), expected, rtol=1e-5, atol=1e-6)
 
 
-def test_reverse_kl_is_reverse_not_forward():
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_reverse_kl_is_reverse_not_forward(m):
     q, p = torch.tensor([2.0]), torch.tensor([-1.0])
     forward = kl_divergence(Bernoulli(logits=p), Bernoulli(logits=q))
     reverse = kl_divergence(Bernoulli(logits=q), Bernoulli(logits=p))
     assert not torch.allclose(reverse, forward)
-    torch.testing.assert_close(v.bernoulli_reverse_kl(q, p), reverse)
+    torch.testing.assert_close(m.bernoulli_reverse_kl(q, p), reverse)
 
 
 @pytest.mark.parametrize("q", [-100.0, -30.0, 0.0, 30.0, 100.0])
 @pytest.mark.parametrize("p", [-100.0, -30.0, 0.0, 30.0, 100.0])
-def test_reverse_kl_is_finite_and_nonnegative_at_the_edges(q, p):
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_reverse_kl_is_finite_and_nonnegative_at_the_edges(q, p, m):
     q_logit = torch.tensor([q], requires_grad=True)
-    kl = v.bernoulli_reverse_kl(q_logit, torch.tensor([p]))
+    kl = m.bernoulli_reverse_kl(q_logit, torch.tensor([p]))
     kl.sum().backward()
     assert torch.isfinite(kl).all() and kl.item() >= -1e-6
     assert torch.isfinite(q_logit.grad).all()
@@ -60,51 +69,56 @@ def test_reverse_kl_is_finite_and_nonnegative_at_the_edges(q, p):
         assert kl.item() == pytest.approx(exact, rel=1e-4, abs=1e-5)
 
 
-def test_reverse_kl_is_zero_when_equal():
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_reverse_kl_is_zero_when_equal(m):
     x = torch.linspace(-20, 20, 41)
-    torch.testing.assert_close(v.bernoulli_reverse_kl(x, x), torch.zeros_like(x), atol=1e-6, rtol=0)
+    torch.testing.assert_close(m.bernoulli_reverse_kl(x, x), torch.zeros_like(x), atol=1e-6, rtol=0)
 
 
-def test_classifier_loss_labels_expert_one_learner_zero():
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_classifier_loss_labels_expert_one_learner_zero(m):
     big = torch.full((8,), 20.0)
-    assert v.classifier_loss(big, -big).item() < 1e-6  # expert says 1, learner says 0: right
-    assert v.classifier_loss(-big, big).item() > 10.0  # swapped: wrong
+    assert m.classifier_loss(big, -big).item() < 1e-6  # expert says 1, learner says 0: right
+    assert m.classifier_loss(-big, big).item() > 10.0  # swapped: wrong
     e, lrn = torch.tensor([0.3, -1.2]), torch.tensor([0.7])
     manual = -(torch.log(torch.sigmoid(e)).sum() + torch.log(1 - torch.sigmoid(lrn)).sum()) / 3
-    torch.testing.assert_close(v.classifier_loss(e, lrn), manual)
+    torch.testing.assert_close(m.classifier_loss(e, lrn), manual)
 
 
-def test_optimality_logits_closed_form():
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_optimality_logits_closed_form(m):
     r, val, v_next = torch.tensor([1.0, 1.0]), torch.tensor([2.0, 2.0]), torch.tensor([3.0, 3.0])
     term = torch.tensor([0.0, 1.0])
-    adv = v.optimality_logits(r, val, v_next, term, 0.9, "advantage")
+    adv = m.optimality_logits(r, val, v_next, term, 0.9, "advantage")
     torch.testing.assert_close(adv, torch.tensor([1.0 + 0.9 * 3.0 - 2.0, 1.0 - 2.0]))
-    torch.testing.assert_close(v.optimality_logits(r, val, v_next, term, 0.9, "reward"), r)
+    torch.testing.assert_close(m.optimality_logits(r, val, v_next, term, 0.9, "reward"), r)
 
 
-def test_reward_loss_sends_gradients_to_the_reward_net_only():
-    classifier, reward_net, actor, qf = nets()
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_reward_loss_sends_gradients_to_the_reward_net_only(m):
+    classifier, reward_net, actor, qf = nets(module=m)
     obs, act, next_obs = batch()
     term = torch.zeros(len(obs))
     # everything built with gradients on, as a careless implementation would
     p_logits = classifier(obs, act)
     val, v_next = qf(obs, actor(obs)).min(0).values, qf(next_obs, actor(next_obs)).min(0).values
-    loss, _ = v.reward_loss(reward_net, obs, act, p_logits, val, v_next, term, 0.99, 0.1, "advantage")
+    loss, _ = m.reward_loss(reward_net, obs, act, p_logits, val, v_next, term, 0.99, 0.1, "advantage")
     loss.backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in reward_net.parameters())
     for module in (classifier, actor, qf):
         assert all(p.grad is None for p in module.parameters())
 
 
-def test_reward_loss_value_matches_its_parts():
-    classifier, reward_net, actor, qf = nets()
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_reward_loss_value_matches_its_parts(m):
+    classifier, reward_net, actor, qf = nets(module=m)
     obs, act, next_obs = batch()
     term = torch.zeros(len(obs))
     with torch.no_grad():
         p_logits = classifier(obs, act)
         val, v_next = torch.randn(len(obs)), torch.randn(len(obs))
     torch.manual_seed(5)
-    loss, info = v.reward_loss(reward_net, obs, act, p_logits, val, v_next, term, 0.99, 0.5, "advantage")
+    loss, info = m.reward_loss(reward_net, obs, act, p_logits, val, v_next, term, 0.99, 0.5, "advantage")
     torch.manual_seed(5)
     r, _, sigma = reward_net.sample(obs, act)
     kl = kl_divergence(Bernoulli(logits=r + 0.99 * v_next - val), Bernoulli(logits=p_logits)).mean()
@@ -112,15 +126,15 @@ def test_reward_loss_value_matches_its_parts():
     torch.testing.assert_close(info["reverse_kl"], kl, rtol=1e-5, atol=1e-6)
 
 
-def train_sigma(var_coef: float) -> float:
-    classifier, reward_net, _, _ = nets()
+def train_sigma(var_coef: float, m) -> float:
+    classifier, reward_net, _, _ = nets(module=m)
     opt = torch.optim.SGD(reward_net.parameters(), lr=0.05)  # plain SGD: step size follows the gradient
     obs, act, _ = batch(256)
     zeros = torch.zeros(len(obs))
     with torch.no_grad():
         p_logits = classifier(obs, act)
     for _ in range(30):
-        loss, _ = v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, var_coef, "reward")
+        loss, _ = m.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, var_coef, "reward")
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -128,10 +142,11 @@ def train_sigma(var_coef: float) -> float:
         return reward_net(obs, act)[1].exp().mean().item()
 
 
-def test_variance_penalty_shrinks_sigma():
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_variance_penalty_shrinks_sigma(m):
     with torch.no_grad():
-        sigma0 = nets()[1](*batch(256)[:2])[1].exp().mean().item()
-    penalised, free = train_sigma(10.0), train_sigma(0.0)
+        sigma0 = nets(module=m)[1](*batch(256)[:2])[1].exp().mean().item()
+    penalised, free = train_sigma(10.0, m), train_sigma(0.0, m)
     assert penalised < 0.5 * sigma0  # the penalty drives sigma down...
     assert penalised < 0.8 * free  # ...faster than the KL alone (whose sampling noise also prefers a small sigma)
 
@@ -173,8 +188,9 @@ def test_twin_q_is_two_independent_critics():
     assert qf.layers[0].weight.grad[1].abs().sum() == 0 and qf.layers[0].weight.grad[0].abs().sum() > 0
 
 
-def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone():
-    classifier, reward_net, actor, qf = nets()
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone(m):
+    classifier, reward_net, actor, qf = nets(module=m)
     c_opt = torch.optim.Adam(classifier.parameters(), lr=1e-2)
     r_opt = torch.optim.Adam(reward_net.parameters(), lr=1e-2)
     learner_before = [p.clone() for p in [*actor.parameters(), *qf.parameters()]]
@@ -188,9 +204,9 @@ def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone():
     def value(o):
         return qf(o, actor(o)).min(0).values
 
-    first = v.irl_update(classifier, reward_net, c_opt, r_opt, value, expert_batch, learner_batch, args)
+    first = m.irl_update(classifier, reward_net, c_opt, r_opt, value, expert_batch, learner_batch, args)
     for _ in range(100):
-        last = v.irl_update(classifier, reward_net, c_opt, r_opt, value, expert_batch, learner_batch, args)
+        last = m.irl_update(classifier, reward_net, c_opt, r_opt, value, expert_batch, learner_batch, args)
     assert last["irl/classifier_loss"] < 0.5 * first["irl/classifier_loss"]
     assert last["irl/expert_accuracy"] == 1.0 and last["irl/learner_accuracy"] == 1.0
     assert last["irl/reverse_kl"] < first["irl/reverse_kl"]
@@ -199,24 +215,25 @@ def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone():
         assert torch.equal(before, after)
 
 
-def test_mean_penalty_adds_its_closed_form():
-    classifier, reward_net, _, _ = nets()
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_mean_penalty_adds_its_closed_form(m):
+    classifier, reward_net, _, _ = nets(module=m)
     obs, act, _ = batch()
     zeros = torch.zeros(len(obs))
     with torch.no_grad():
         p_logits = classifier(obs, act)
     torch.manual_seed(3)
-    plain, _ = v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", mean_coef=0.0)
+    plain, _ = m.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", mean_coef=0.0)
     torch.manual_seed(3)
-    pinned, _ = v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", mean_coef=0.5)
+    pinned, _ = m.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", mean_coef=0.5)
     mu = reward_net(obs, act)[0]
     torch.testing.assert_close(pinned - plain, 0.5 * mu.pow(2).mean())
 
 
-def drift(mean_coef: float) -> float:
+def drift(mean_coef: float, m) -> float:
     """Learner pairs that the classifier rejects (p = 0.05) and a value that catches up with the reward, as the
     learner's critic does: V = r / (1 - gamma) for a constant reward. Returns the mean reward after 300 updates."""
-    _, reward_net, _, _ = nets()
+    _, reward_net, _, _ = nets(module=m)
     opt = torch.optim.Adam(reward_net.parameters(), lr=1e-2)
     obs, act, _ = batch(256)
     p_logits = torch.full((256,), math.log(0.05 / 0.95))
@@ -224,7 +241,7 @@ def drift(mean_coef: float) -> float:
     for _ in range(300):
         with torch.no_grad():
             val = reward_net(obs, act)[0] / (1 - gamma)  # the critic, caught up
-        loss, _ = v.reward_loss(reward_net, obs, act, p_logits, val, val, zeros, gamma, 0.0, "advantage", mean_coef)
+        loss, _ = m.reward_loss(reward_net, obs, act, p_logits, val, val, zeros, gamma, 0.0, "advantage", mean_coef)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -232,8 +249,9 @@ def drift(mean_coef: float) -> float:
         return reward_net(obs, act)[0].mean().item()
 
 
-def test_mean_penalty_stops_the_reward_drift():
-    free, pinned = drift(0.0), drift(0.1)
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_mean_penalty_stops_the_reward_drift(m):
+    free, pinned = drift(0.0, m), drift(0.1, m)
     assert free < -100.0  # with V detached, the reward runs away on pairs that q cannot match
     assert -5.0 < pinned < 0.0  # the KL's constant push balances the penalty's 2 * mean_coef * mu
 
@@ -281,7 +299,7 @@ def test_the_irl_core_is_the_same_text_in_the_three_scripts():
     core = ("bernoulli_reverse_kl", "classifier_loss", "optimality_logits", "reward_loss", "irl_update")
     core += ("Classifier", "RewardNet", "resumed_args", "save_atomic", "set_rng_state", "gradient_penalty")
     core += ("AbsorbingIndicator", "with_indicator", "absorbing_state", "expert_transitions", "env_features")
-    core += ("absorbing_parameter", "with_absorbing_value", "evaluation_seeds")
+    core += ("absorbing_parameter", "with_absorbing_value", "evaluation_seeds", "correlation")
     for name in core:
         text = inspect.getsource(getattr(v, name))
         for module in (vlbirl_ppo, vlbirl_sac_assistive):
@@ -302,14 +320,15 @@ def test_td3_target_takes_the_smaller_of_the_two_target_critics():
     torch.testing.assert_close(target, torch.full((16,), 3.0 + 0.9 * 4.0))
 
 
-def test_the_kl_term_alone_trains_mu_and_sigma_through_the_reparameterised_sample():
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
+def test_the_kl_term_alone_trains_mu_and_sigma_through_the_reparameterised_sample(m):
     """Without the variance and mean penalties, the gradient of Eq. (11) must still reach both heads of R_phi:
     a sample that were detached from mu and sigma would leave them without any."""
-    classifier, reward_net, _, _ = nets()
+    classifier, reward_net, _, _ = nets(module=m)
     obs, act, next_obs = batch(64)
     p_logits = classifier(obs, act).detach()
     v_s, v_next = torch.randn(64), torch.randn(64)
-    loss, _ = v.reward_loss(reward_net, obs, act, p_logits, v_s, v_next, torch.zeros(64), 0.99, 0.0, "advantage", 0.0)
+    loss, _ = m.reward_loss(reward_net, obs, act, p_logits, v_s, v_next, torch.zeros(64), 0.99, 0.0, "advantage", 0.0)
     loss.backward()
     mu_row, log_sigma_row = reward_net.head.weight.grad
     assert mu_row.abs().sum() > 0 and log_sigma_row.abs().sum() > 0

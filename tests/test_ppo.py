@@ -10,8 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import DISCRETE_ENV, error_line, run_script
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from conftest import DISCRETE_ENV, error_line, run_script, scalars
 
 import vlbirl_ppo as v
 
@@ -165,12 +164,10 @@ def test_vlbirl_ppo_end_to_end(tiny_discrete_demos, tmp_path):
     assert summary["total_timesteps"] == 2048 and summary["final_eval_episodes"] == 3
     for key in ("eval_return_mean", "best_eval_return", "expert_return_mean", "normalized_score", "ile", "sps"):
         assert key in summary
-    acc = EventAccumulator(run_dir)
-    acc.Reload()
-    tags = acc.Tags()["scalars"]
+    tags = scalars(run_dir)
     for tag in ("irl/reverse_kl", "irl/expert_accuracy", "irl/reward_true_corr", "losses/policy_loss", "eval/return_mean"):
         assert tag in tags, tag
-    assert len(acc.Scalars("irl/reverse_kl")) == 4  # one IRL round per rollout of 512 steps
+    assert len(tags["irl/reverse_kl"]) == 4  # one IRL round per rollout of 512 steps
     assert {"agent", "classifier", "reward_net"} <= set(torch.load(os.path.join(run_dir, "best.pt"), weights_only=True))
 
 

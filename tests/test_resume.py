@@ -11,8 +11,7 @@ import time
 
 import pytest
 import torch
-from conftest import ROOT, assert_same, error_line, run_script
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from conftest import ROOT, assert_same, error_line, run_script, scalars
 
 # One iteration is ITERATION env steps in each script; a checkpoint after each.
 ITERATION = {"vlbirl_td3.py": 500, "vlbirl_sac_assistive.py": 500, "vlbirl_ppo.py": 512}
@@ -82,9 +81,7 @@ def test_a_killed_run_resumes_from_its_last_checkpoint_and_finishes(script, demo
     assert summary["total_timesteps"] == 6 * ITERATION[script] and summary["resumed_at"] == [saved_step]
     assert summary["provenance"]["git_commit"] and "torch" in summary["provenance"]
     # one TensorBoard history: each evaluation step once, in order, up to the end (none lost, none twice)
-    events = EventAccumulator(run_dir)
-    events.Reload()
-    steps = [e.step for e in events.Scalars("eval/return_mean")]
+    steps = [step for step, _ in scalars(run_dir, steps=True)["eval/return_mean"]]
     assert steps == sorted(set(steps)) and steps[-1] == 6 * ITERATION[script]
     assert saved_step in steps and saved_step + ITERATION[script] in steps
 

@@ -13,8 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import CONTINUOUS_ARM_ENV, error_line, run_script
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from conftest import CONTINUOUS_ARM_ENV, error_line, run_script, scalars
 
 import collect_experts
 import vlbirl_sac_assistive as v
@@ -247,9 +246,7 @@ def test_vlbirl_sac_end_to_end(tiny_sac_demos, tmp_path):
     assert summary["task_success_mean"] is None  # Reacher reports no task success
     expert, rand = summary["expert_return_mean"], summary["random_return_mean"]
     assert summary["normalized_score"] == pytest.approx((summary["eval_return_mean"] - rand) / (expert - rand))
-    acc = EventAccumulator(run_dir)
-    acc.Reload()
-    logged = {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+    logged = scalars(run_dir)
     for tag in ("irl/reverse_kl", "irl/expert_accuracy", "irl/reward_true_corr", "losses/qf_loss", "losses/actor_loss"):
         assert tag in logged, tag
     for tag in ("losses/alpha", "losses/alpha_loss", "losses/entropy", "eval/return_mean", "eval/ile"):
