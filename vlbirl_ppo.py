@@ -554,6 +554,7 @@ def ppo_loss(agent: Agent, obs, actions, old_logp, advantages, returns, args) ->
 def correlation(x: np.ndarray, y: np.ndarray, rank: bool = False) -> float:
     """Pearson's correlation, or Spearman's with `rank` (scipy's); NaN where either side is constant (InvertedPendulum's
     true reward is always 1)."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
     if np.ptp(x) == 0 or np.ptp(y) == 0:
         return math.nan
     return float((spearmanr if rank else pearsonr)(x, y).statistic)
