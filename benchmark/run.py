@@ -6,7 +6,8 @@
 
 Each run writes its runs/ folder and summary.json (under --runs-dir). A run whose summary already exists there with
 the same effective arguments (the script's defaults with the given flags, as its summary.json records them) is read
-instead of run again: a stopped benchmark resumes, and a change of a default is never mistaken for the old one.
+instead of run again: a stopped benchmark resumes, and a change of a default is never mistaken for the old one. A
+flag that is newer than a run counts as at its default there (a new flag's default is the old behaviour).
 """
 
 import glob
@@ -46,21 +47,29 @@ class Args:
 IGNORED = ("exp_name", "runs_dir")  # where a run is written, not what it computes
 
 
-def effective_args(script: str, flags: list[str]) -> dict:
-    """The arguments the script will run with: its Args defaults (and per-env defaults) with these flags."""
+def effective_args(script: str, flags: list[str]) -> tuple[dict, dict]:
+    """The arguments the script will run with (its Args defaults, and per-env defaults, with these flags), and its
+    Args defaults as they stand."""
     sys.path.insert(0, ROOT)
     module = importlib.import_module(os.path.splitext(script)[0])
     args = tyro.cli(module.Args, args=flags)
     if hasattr(module, "resolve_defaults"):
         args = module.resolve_defaults(args)
+    return as_json(args), as_json(module.Args())
+
+
+def as_json(args) -> dict:
+    """Args as summary.json records them, less where the run is written."""
     return {k: v for k, v in json.loads(json.dumps(asdict(args))).items() if k not in IGNORED}
 
 
-def find_summary(runs_dir: str, wanted: dict) -> dict | None:
+def find_summary(runs_dir: str, wanted: dict, defaults: dict) -> dict | None:
     for path in sorted(glob.glob(os.path.join(ROOT, runs_dir, "*", "summary.json"))):
         with open(path) as f:
             s = json.load(f)
-        if {k: v for k, v in s["args"].items() if k not in IGNORED} == wanted:
+        ran = {k: v for k, v in s["args"].items() if k not in IGNORED}
+        ran |= {k: defaults[k] for k in wanted.keys() - ran.keys()}  # flags newer than the run: their defaults
+        if ran == wanted:
             return {**s, "run_dir": os.path.dirname(path)}
     return None
 
@@ -85,7 +94,7 @@ if __name__ == "__main__":
             for seed in args.seeds:
                 flags = ["--env-id", env_id, "--expert-data", demos, "--seed", str(seed), "--total-timesteps", str(steps)]
                 flags += args.extra.split()
-                summary = find_summary(args.runs_dir, effective_args(args.script, flags))
+                summary = find_summary(args.runs_dir, *effective_args(args.script, flags))
                 if summary is None:
                     cmd = [sys.executable, args.script, *flags, "--exp-name", f"bench_{kind}", "--runs-dir", args.runs_dir]
                     print("$", " ".join(cmd), flush=True)

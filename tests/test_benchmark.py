@@ -24,7 +24,7 @@ def load(name: str):
     return module
 
 
-baselines, grid, aggregate = load("baselines"), load("grid"), load("aggregate")
+baselines, grid, aggregate, bench_run = load("baselines"), load("grid"), load("aggregate"), load("run")
 
 # what the tables read, in the summary.json of every method
 SUMMARY_KEYS = {"env_id", "seed", "total_timesteps", "eval_return_mean", "eval_return_std", "best_eval_return"}
@@ -126,6 +126,23 @@ def test_baseline_bad_input(tiny_demos, tmp_path):
         "benchmark/baselines.py", "--env-id", "Hopper-v4", "--expert-data", tiny_demos, "--runs-dir", str(tmp_path)
     )
     assert "(4,)" in line and "(11,)" in line  # both shapes
+
+
+# ----- benchmark/run.py -----
+
+
+def test_run_reads_a_finished_run_whose_flags_match_and_counts_newer_flags_at_their_default(tmp_path):
+    wanted, defaults = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
+    assert wanted["gamma"] == 0.99 and wanted["irl_hidden_sizes"] == [16, 16]  # the per-env defaults, resolved
+    older = {k: v for k, v in wanted.items() if k != "absorbing_reward"}  # a run made before the flag existed
+    os.makedirs(tmp_path / "runs" / "a")
+    with open(tmp_path / "runs" / "a" / "summary.json", "w") as f:
+        json.dump({"args": {**older, "exp_name": "x", "runs_dir": "elsewhere"}}, f)
+    assert bench_run.find_summary(str(tmp_path / "runs"), wanted, defaults)["run_dir"].endswith("a")
+    floor = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2", "--absorbing-reward", "floor"])
+    assert bench_run.find_summary(str(tmp_path / "runs"), *floor) is None  # the old run did not use the new setting
+    other = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "3"])
+    assert bench_run.find_summary(str(tmp_path / "runs"), *other) is None
 
 
 # ----- benchmark/grid.py -----
