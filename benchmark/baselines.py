@@ -33,7 +33,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from vlbirl_td3 import correlation  # noqa: E402  (the same correlations as the VLB-IRL scripts')
+from vlbirl_td3 import correlation, evaluation_seeds  # noqa: E402  (the VLB-IRL scripts' protocol, not a copy)
 
 try:
     from imitation.algorithms import bc
@@ -160,19 +160,6 @@ def make_venv(env_id: str, num_envs: int, seed: int) -> "DummyVecEnv":
     venv = DummyVecEnv([lambda: Monitor(gym.make(env_id)) for _ in range(num_envs)])
     venv.seed(seed)
     return venv
-
-
-def evaluation_seeds(demo_seeds: np.ndarray, args) -> tuple[list[int], list[int], list[int]]:
-    """Reset seeds of the final evaluation (the demonstrations' starts, so that ILE compares the same starts, then fresh
-    seeds), of the periodic evaluation that picks the best checkpoint (the seeds after those: never a final start,
-    so the final figure is not the selection's), and of the periodic ILE (demonstration starts; logged, never used
-    to select)."""
-    demo_seeds = [int(s) for s in demo_seeds]
-    final = demo_seeds[: args.final_eval_episodes]
-    fresh = max(demo_seeds) + 1
-    final += list(range(fresh, fresh + args.final_eval_episodes - len(final)))
-    first = max(final) + 1
-    return final, list(range(first, first + args.eval_episodes)), demo_seeds[: args.eval_episodes]
 
 
 @torch.no_grad()
