@@ -97,8 +97,8 @@ class Args:
     """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 10.0
     """weight of DAC's gradient penalty E[(||grad C_theta|| - 1)^2] on expert-learner interpolates (ours; 0: paper)"""
-    absorbing_reward: Literal["learned", "floor"] = "learned"
-    """R_phi's mean at s_abs: learned by the reward loss, or floor (the batch's worst learner pair, at each update)"""
+    absorbing_reward: Literal["learned", "floor", "bounded"] = "learned"
+    """R_phi's mean at s_abs: learned; floor: the batch's worst learner pair; bounded: learned, kept in [that, best expert]"""
     expert_noise: bool = False
     """add the learner's exploration noise to the expert actions that C_theta sees (ours; off: the paper's)"""
     paper_exact: bool = False
@@ -573,9 +573,11 @@ def irl_update(
     reward_optimizer.step()
 
     mu, n_e = info["mu"].detach(), len(e_obs)
-    if reward_net.absorbing and args.absorbing_reward == "floor":  # R_phi(s_abs) := the learner's worst pair's
+    if reward_net.absorbing and args.absorbing_reward != "learned":  # R_phi(s_abs) held within the real pairs' range
         with torch.no_grad():
-            reward_net.out_absorbing[0] = mu[n_e:][l_obs[:, -1] == 0].min()
+            worst, best = mu[n_e:][l_obs[:, -1] == 0].min(), mu[:n_e][e_obs[:, -1] == 0].max()
+            mu_abs = reward_net.out_absorbing[0]
+            mu_abs.copy_(worst if args.absorbing_reward == "floor" else mu_abs.clamp(worst, best.clamp(min=worst)))
     return {
         "losses/classifier_loss": c_loss.detach(),
         "losses/reward_loss": r_loss.detach(),

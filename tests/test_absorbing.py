@@ -140,33 +140,42 @@ def test_gradient_penalty_leaves_out_pairs_with_the_absorbing_state(v):
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
-@pytest.mark.parametrize("kind", ["learned", "floor"])
-def test_absorbing_reward_floor_is_the_learners_worst_pair_and_learned_moves_by_the_loss(v, kind):
+@pytest.mark.parametrize("kind", ["learned", "floor", "bounded"])
+@pytest.mark.parametrize("start", [-10.0, 10.0])
+def test_absorbing_reward_floor_bounded_and_learned_by_their_definitions(v, kind, start):
     """--absorbing-reward floor: after an IRL update, R_phi(s_abs)'s mean is the lowest mean R_phi gave a learner pair
-    of the batch that is not at s_abs (expert pairs and s_abs rows do not count); learned: the optimizer moves it."""
-    torch.manual_seed(0)
-    classifier, reward_net = v.Classifier(3, 2, (8,), absorbing=True), v.RewardNet(3, 2, (8,), absorbing=True)
+    of the batch that is not at s_abs; bounded: the learned value held between that and the highest mean of an
+    expert pair (s_abs rows of either side do not count); learned: where the optimizer moved it."""
     s_abs = torch.tensor([[0.0, 0.0, 1.0]])
-    real = torch.cat([torch.randn(6, 2), torch.zeros(6, 1)], 1)
-    l_obs = torch.cat([real, s_abs, s_abs])  # two self-loops among the learner's rows
-    l_next = torch.cat([real[1:], s_abs, s_abs, s_abs])
-    e_obs = torch.cat([torch.randn(8, 2) + 5.0, torch.zeros(8, 1)], 1)
-    e_batch = (e_obs, torch.randn(8, 2), e_obs, torch.zeros(8))
-    l_batch = (l_obs, torch.randn(8, 2), l_next, torch.zeros(8))
+    for seed in range(100):  # nets and batches where the expert's best reward is above the learner's worst
+        torch.manual_seed(seed)
+        classifier, reward_net = v.Classifier(3, 2, (8,), absorbing=True), v.RewardNet(3, 2, (8,), absorbing=True)
+        real = torch.cat([torch.randn(6, 2), torch.zeros(6, 1)], 1)
+        l_obs = torch.cat([real, s_abs, s_abs])  # two self-loops among the learner's rows
+        l_next = torch.cat([real[1:], s_abs, s_abs, s_abs])
+        e_obs = torch.cat([torch.cat([torch.randn(7, 2) + 5.0, torch.zeros(7, 1)], 1), s_abs])  # one self-loop there
+        e_batch = (e_obs, torch.randn(8, 2), e_obs, torch.zeros(8))
+        l_batch = (l_obs, torch.randn(8, 2), l_next, torch.zeros(8))
+        with torch.no_grad():  # the means the update sees (before its step)
+            worst = reward_net(l_obs[:6], l_batch[1][:6])[0].min().item()
+            best = reward_net(e_obs[:7], e_batch[1][:7])[0].max().item()
+        if best > worst + 0.1:
+            break
     args = SimpleNamespace(
         grad_penalty=0.0, gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.1, mean_penalty="each",
         absorbing_reward=kind,
     )  # fmt: skip
     optimizers = [torch.optim.Adam(net.parameters(), lr=1e-2) for net in (classifier, reward_net)]
     with torch.no_grad():
-        reward_net.out_absorbing[0] = before = -10.0  # below every pair: the s_abs rows must not count
-    with torch.no_grad():
-        learner_mu = reward_net(l_obs[:6], l_batch[1][:6])[0]  # the means the update sees (before its step)
+        reward_net.out_absorbing[0] = start  # outside every pair's reward: the s_abs rows must not count
     v.irl_update(classifier, reward_net, *optimizers, lambda obs: torch.zeros(len(obs)), e_batch, l_batch, args)
+    after = reward_net.out_absorbing[0].item()
     if kind == "floor":
-        assert reward_net.out_absorbing[0].item() == pytest.approx(learner_mu.min().item())
+        assert after == pytest.approx(worst, abs=1e-6)
+    elif kind == "bounded":
+        assert after == pytest.approx(worst if start < 0 else best, abs=1e-6)
     else:
-        assert reward_net.out_absorbing[0].item() != before
+        assert after != start and abs(after - start) < 0.1  # one Adam step of 1e-2
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
