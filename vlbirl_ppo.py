@@ -94,8 +94,8 @@ class Args:
     """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 0.0
     """weight of DAC's gradient penalty on expert-learner interpolates (ours; 0 here, as the paper: 10 hurt LunarLander)"""
-    absorbing_reward: Literal["learned", "floor", "bounded"] = "learned"
-    """R_phi's mean at s_abs: learned; floor: the batch's worst learner pair; bounded: learned, kept in [that, best expert]"""
+    absorbing_reward: Literal["bounded", "learned", "floor"] = "bounded"
+    """R_phi's mean at s_abs: learned, held in [the batch's worst learner pair, best expert pair] (bounded; ours), or not"""
     paper_exact: bool = False
     """the paper as written: --termination paper --mean-coef 0 --grad-penalty 0 (overrides those flags)"""
     policy_reward: Literal["mean", "sample"] = "mean"

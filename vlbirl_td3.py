@@ -93,8 +93,8 @@ class Args:
     """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 10.0
     """weight of DAC's gradient penalty E[(||grad C_theta|| - 1)^2] on expert-learner interpolates (ours; 0: paper)"""
-    absorbing_reward: Literal["learned", "floor", "bounded"] = "learned"
-    """R_phi's mean at s_abs: learned; floor: the batch's worst learner pair; bounded: learned, kept in [that, best expert]"""
+    absorbing_reward: Literal["bounded", "learned", "floor"] = "bounded"
+    """R_phi's mean at s_abs: learned, held in [the batch's worst learner pair, best expert pair] (bounded; ours), or not"""
     expert_noise: bool = False
     """add the learner's exploration noise to the expert actions that C_theta sees (ours; off: the paper's)"""
     paper_exact: bool = False

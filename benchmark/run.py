@@ -7,7 +7,8 @@
 Each run writes its runs/ folder and summary.json (under --runs-dir). A run whose summary already exists there with
 the same effective arguments (the script's defaults with the given flags, as its summary.json records them) is read
 instead of run again: a stopped benchmark resumes, and a change of a default is never mistaken for the old one. A
-flag that is newer than a run counts as at its default there (a new flag's default is the old behaviour).
+flag that is newer than a run counts there as at the setting that did what the run did (BEFORE_FLAG), or else at
+its default (a new flag's default is then the old behaviour).
 """
 
 import glob
@@ -45,6 +46,7 @@ class Args:
 
 
 IGNORED = ("exp_name", "runs_dir")  # where a run is written, not what it computes
+BEFORE_FLAG = {"absorbing_reward": "learned"}  # what a flag's setting was, in effect, in runs made before it existed
 
 
 def effective_args(script: str, flags: list[str]) -> tuple[dict, dict]:
@@ -68,7 +70,7 @@ def find_summary(runs_dir: str, wanted: dict, defaults: dict) -> dict | None:
         with open(path) as f:
             s = json.load(f)
         ran = {k: v for k, v in s["args"].items() if k not in IGNORED}
-        ran |= {k: defaults[k] for k in wanted.keys() - ran.keys()}  # flags newer than the run: their defaults
+        ran |= {k: BEFORE_FLAG.get(k, defaults[k]) for k in wanted.keys() - ran.keys()}  # flags newer than the run
         if ran == wanted:
             return {**s, "run_dir": os.path.dirname(path)}
     return None

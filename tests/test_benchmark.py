@@ -131,17 +131,19 @@ def test_baseline_bad_input(tiny_demos, tmp_path):
 # ----- benchmark/run.py -----
 
 
-def test_run_reads_a_finished_run_whose_flags_match_and_counts_newer_flags_at_their_default(tmp_path):
-    wanted, defaults = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
+def test_run_reads_a_finished_run_whose_flags_match_and_fills_in_flags_newer_than_the_run(tmp_path):
+    learned = ["--env-id", "Hopper-v4", "--seed", "2", "--absorbing-reward", "learned"]
+    wanted, defaults = bench_run.effective_args("vlbirl_td3.py", learned)
     assert wanted["gamma"] == 0.99 and wanted["irl_hidden_sizes"] == [16, 16]  # the per-env defaults, resolved
     older = {k: v for k, v in wanted.items() if k != "absorbing_reward"}  # a run made before the flag existed
     os.makedirs(tmp_path / "runs" / "a")
     with open(tmp_path / "runs" / "a" / "summary.json", "w") as f:
         json.dump({"args": {**older, "exp_name": "x", "runs_dir": "elsewhere"}}, f)
+    # it did what --absorbing-reward learned does (BEFORE_FLAG), not what today's default, bounded, does
     assert bench_run.find_summary(str(tmp_path / "runs"), wanted, defaults)["run_dir"].endswith("a")
-    floor = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2", "--absorbing-reward", "floor"])
-    assert bench_run.find_summary(str(tmp_path / "runs"), *floor) is None  # the old run did not use the new setting
-    other = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "3"])
+    today = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
+    assert today[0]["absorbing_reward"] == "bounded" and bench_run.find_summary(str(tmp_path / "runs"), *today) is None
+    other = bench_run.effective_args("vlbirl_td3.py", [*learned[:2], "--seed", "3", *learned[4:]])
     assert bench_run.find_summary(str(tmp_path / "runs"), *other) is None
 
 
