@@ -27,13 +27,18 @@ else
 fi
 "$PY" "$HERE/assistive_gym_compat.py" "$WORK/src"
 
-# 2. Wheels, built in a throwaway venv with old packaging tools: gym 0.21.0 is an sdist whose setup.py has an extra
-#    ("opencv-python>=3.") that setuptools>=66 and wheel>=0.40 reject, while torch needs a newer setuptools in the
-#    target environment. Assistive Gym's own setup.py asks for TensorFlow 1.14, Keras 2.3, ray and the authors'
+# 2. Wheels, built in a throwaway venv with old packaging tools (torch needs a newer setuptools in the target
+#    environment). gym 0.21.0 is an sdist whose setup.py has an invalid extra, "opencv-python>=3.", which current
+#    setuptools, wheel and pip (24.1 on) reject: it is corrected to ">=3.0" before the build, so the wheel's metadata
+#    is valid for any pip. Assistive Gym's own setup.py asks for TensorFlow 1.14, Keras 2.3, ray and the authors'
 #    pybullet fork, none installable on current Pythons nor needed by the Sawyer tasks: it goes in with --no-deps.
 "$PY" -m venv "$WORK/build"
 "$WORK/build/bin/pip" install -q "pip<24.1" "setuptools<66" "wheel<0.40"
-"$WORK/build/bin/pip" wheel -q --no-deps --no-build-isolation -w "$WORK/wheels" gym==0.21.0 "$WORK/src"
+"$WORK/build/bin/pip" download -q --no-deps --no-binary :all: -d "$WORK/sdist" gym==0.21.0
+tar -xzf "$WORK"/sdist/gym-0.21.0.tar.gz -C "$WORK"
+grep -q '"opencv-python>=3\."' "$WORK/gym-0.21.0/setup.py" || { echo "error: gym 0.21.0's setup.py is not as expected" >&2; exit 1; }
+sed -i 's/"opencv-python>=3\."/"opencv-python>=3.0"/' "$WORK/gym-0.21.0/setup.py"
+"$WORK/build/bin/pip" wheel -q --no-deps --no-build-isolation -w "$WORK/wheels" "$WORK/gym-0.21.0" "$WORK/src"
 
 # 3. Install into the target environment.
 "$PY" -m pip install -q "$WORK"/wheels/gym-0.21.0-*.whl -r "$HERE/../requirements-assistive.txt"
