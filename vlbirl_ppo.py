@@ -478,7 +478,9 @@ def irl_update(
     mu, n_e = info["mu"].detach(), len(e_obs)
     if reward_net.absorbing and args.absorbing_reward != "learned":  # R_phi(s_abs) held within the real pairs' range
         with torch.no_grad():
-            worst, best = mu[n_e:][l_obs[:, -1] == 0].min(), mu[:n_e][e_obs[:, -1] == 0].max()
+            # over pairs not at s_abs; masked, not indexed, so that no update waits on the device
+            worst = torch.where(l_obs[:, -1] == 0, mu[n_e:], math.inf).amin()
+            best = torch.where(e_obs[:, -1] == 0, mu[:n_e], -math.inf).amax()
             mu_abs = reward_net.out_absorbing[0]
             mu_abs.copy_(worst if args.absorbing_reward == "floor" else mu_abs.clamp(worst, best.clamp(min=worst)))
     return {

@@ -14,7 +14,7 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
   gymnasium continuous-control env works as well, e.g. the robot-arm task Reacher-v4, whose demonstrations ship.
 - Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination absorbing`,
   Kostrikov et al. 2019), the mean penalty `--mean-coef`, a gradient penalty on C_theta `--grad-penalty`, and noise on
-  the expert actions that C_theta sees `--expert-noise`; the docs/paper.md ("Where episodes end") says why and what each does.
+  the expert actions that C_theta sees `--expert-noise`; docs/paper.md ("Where episodes end") says why and what each does.
 
     python vlbirl_sac_assistive.py --env-id FeedingSawyer-v1
     python vlbirl_sac_assistive.py --env-id Reacher-v4
@@ -575,7 +575,9 @@ def irl_update(
     mu, n_e = info["mu"].detach(), len(e_obs)
     if reward_net.absorbing and args.absorbing_reward != "learned":  # R_phi(s_abs) held within the real pairs' range
         with torch.no_grad():
-            worst, best = mu[n_e:][l_obs[:, -1] == 0].min(), mu[:n_e][e_obs[:, -1] == 0].max()
+            # over pairs not at s_abs; masked, not indexed, so that no update waits on the device
+            worst = torch.where(l_obs[:, -1] == 0, mu[n_e:], math.inf).amin()
+            best = torch.where(e_obs[:, -1] == 0, mu[:n_e], -math.inf).amax()
             mu_abs = reward_net.out_absorbing[0]
             mu_abs.copy_(worst if args.absorbing_reward == "floor" else mu_abs.clamp(worst, best.clamp(min=worst)))
     return {

@@ -141,27 +141,25 @@ def table(runs: list[dict], envs: list[str], methods, key: str, digits: int, tes
     return "\n".join(lines)
 
 
-def with_paper(table_text: str, envs: list[str], demos: str, normalized: bool) -> str:
-    """A table of ours with the paper's figures for the same column below it."""
-    rows = paper_rows(envs, demos).splitlines()
-    keep = [r for r in rows if ("normalized" in r) == normalized]
-    return table_text + ("\n" + "\n".join(keep) if keep and any(c.strip() != "-" for c in keep[0].split("|")[2:-1]) else "")
-
-
-def paper_rows(envs: list[str], demos: str) -> str:
-    """The paper's VLB-IRL, its expert, and VLB-IRL's normalized score by its own random and expert."""
+def paper_rows(envs: list[str], demos: str, normalized: bool) -> list[str]:
+    """The paper's VLB-IRL and its expert (or VLB-IRL's normalized score by the paper's own random and expert), one
+    row each; none where the paper has no figure for any of the envs."""
     figures = PAPER.get(demos, {})
-    cells = {"VLB-IRL": [], "expert": [], "VLB-IRL normalized": []}
+    if not any(env in figures for env in envs):
+        return []
+    rows = {"VLB-IRL normalized": []} if normalized else {"VLB-IRL": [], "expert": []}
     for env in envs:
         if env not in figures:
-            for row in cells.values():
+            for row in rows.values():
                 row.append("-")
             continue
         (vlb, vlb_std), (expert, expert_std), random = figures[env]
-        cells["VLB-IRL"].append(f"{vlb:.1f} +- {vlb_std:.1f}")
-        cells["expert"].append(f"{expert:.1f} +- {expert_std:.1f}")
-        cells["VLB-IRL normalized"].append(f"{(vlb - random) / (expert - random):.3f}")
-    return "\n".join(f"| paper: {name} | " + " | ".join(row) + " |" for name, row in cells.items())
+        if normalized:
+            rows["VLB-IRL normalized"].append(f"{(vlb - random) / (expert - random):.3f}")
+        else:
+            rows["VLB-IRL"].append(f"{vlb:.1f} +- {vlb_std:.1f}")
+            rows["expert"].append(f"{expert:.1f} +- {expert_std:.1f}")
+    return [f"| paper: {name} | " + " | ".join(row) + " |" for name, row in rows.items()]
 
 
 def steps_to_reach(run: dict, fraction: float = 0.9) -> float:
@@ -288,10 +286,10 @@ if __name__ == "__main__":
             f"Env steps per run: {steps}; BC takes none.",
             "",
         ]
-        true_return = with_paper(table(rs, envs, methods, "eval_return_mean", 1, True), envs, demos, False)
-        normalized = with_paper(table(rs, envs, methods, "normalized_score", 3, True), envs, demos, True)
-        doc += ["### True return", "", true_return, ""]
-        doc += ["### Normalized score (random 0, expert 1)", "", normalized, ""]
+        true_return = [table(rs, envs, methods, "eval_return_mean", 1, True), *paper_rows(envs, demos, False)]
+        normalized = [table(rs, envs, methods, "normalized_score", 3, True), *paper_rows(envs, demos, True)]
+        doc += ["### True return", "", *true_return, ""]
+        doc += ["### Normalized score (random 0, expert 1)", "", *normalized, ""]
         doc += ["Rows `paper:` are the paper's own figures (its Tables 1-3), after 1M env steps, with its own experts;"]
         doc += ["the normalized score compares across the two (ours by our expert, the paper's by its expert).", ""]
         doc += ["### Sample efficiency: env steps to 0.9 of the expert", ""]

@@ -137,11 +137,17 @@ def command(args: Args, env_id: str, demos: str, method: str, seed: int, steps: 
     return [sys.executable, "benchmark/baselines.py", "--method", method, *common]
 
 
+def open_log(log_path: str, cmd: list[str]):
+    """A cell's log.txt, opened to append, with the command line first."""
+    log = open(log_path, "a")
+    log.write(f"$ {' '.join(cmd)}\n")
+    log.flush()
+    return log
+
+
 def run_cell(cmd: list[str], log_path: str, env: dict) -> int:
     """One cell: its process, its output appended to its log.txt; what a submitit job runs. Returns the exit status."""
-    with open(log_path, "a") as log:
-        log.write(f"$ {' '.join(cmd)}\n")
-        log.flush()
+    with open_log(log_path, cmd) as log:
         return subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO).returncode
 
 
@@ -170,9 +176,7 @@ class Launcher:
     def start(self, cmd: list[str], log_path: str, env: dict):
         if self.executor is not None:
             return self.executor.submit(run_cell, cmd, log_path, env)
-        log = open(log_path, "a")
-        log.write(f"$ {' '.join(cmd)}\n")
-        log.flush()
+        log = open_log(log_path, cmd)
         return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log
 
     def exit_status(self, handle) -> int | None:

@@ -113,21 +113,19 @@ def edit(path: pathlib.Path, tag: str, pattern: str, replacement: str, count: in
     return True
 
 
+def base_envs(envs: pathlib.Path) -> list[pathlib.Path]:
+    """The tree's base env classes: env.py, and the older base_env.py where a tree still has it."""
+    return [envs / name for name in ("env.py", "base_env.py") if (envs / name).exists()]
+
+
 def guard_imports(envs: pathlib.Path) -> list[str]:
     """Edit 1: Keras and ray imported only where present."""
     done = []
-    for name in ("env.py", "base_env.py"):
-        if (envs / name).exists():
-            edit(
-                envs / name,
-                "keras import",
-                r"^from keras\.models import load_model$",
-                "try:\n    from keras.models import load_model\nexcept ImportError:  MARK (...Human-v1 envs only)\n"
-                "    load_model = None",
-                1,
-            )
-            edit(envs / name, "keras use", r"= load_model\((.*)\)$", r"= load_model(\1) if load_model else None  MARK", 1)
-            done.append(name)
+    for path in base_envs(envs):
+        keras = "try:\n    from keras.models import load_model\nexcept ImportError:  MARK (...Human-v1 envs only)\n"
+        edit(path, "keras import", r"^from keras\.models import load_model$", keras + "    load_model = None", 1)
+        edit(path, "keras use", r"= load_model\((.*)\)$", r"= load_model(\1) if load_model else None  MARK", 1)
+        done.append(path.name)
     for path in sorted(envs.glob("*_envs.py")):
         edit(
             path,
@@ -145,19 +143,16 @@ def guard_imports(envs: pathlib.Path) -> list[str]:
 
 def batch_ids(envs: pathlib.Path) -> list[str]:
     """Edit 2: the last id of a batch of bodies."""
-    done = []
-    for name in ("env.py", "base_env.py"):
-        if (envs / name).exists():
-            edit(
-                envs / name,
-                "batch ids",
-                r"^(\s*)(last_sphere_id = p\.createMultiBody\(.*batchPositions=.*\))$",
-                r"\1\2\n\1last_sphere_id = last_sphere_id[-1] if isinstance(last_sphere_id, (tuple, list)) else "
-                r"last_sphere_id  MARK",
-                1,
-            )
-            done.append(name)
-    return done
+    for path in base_envs(envs):
+        edit(
+            path,
+            "batch ids",
+            r"^(\s*)(last_sphere_id = p\.createMultiBody\(.*batchPositions=.*\))$",
+            r"\1\2\n\1last_sphere_id = last_sphere_id[-1] if isinstance(last_sphere_id, (tuple, list)) else "
+            r"last_sphere_id  MARK",
+            1,
+        )
+    return [path.name for path in base_envs(envs)]
 
 
 def joint_limits(envs: pathlib.Path) -> list[str]:
