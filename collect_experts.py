@@ -18,6 +18,7 @@ it. The demonstration file format is documented in experts/README.md ("Demonstra
 import copy
 import json
 import math
+import multiprocessing
 import os
 import platform
 import random
@@ -76,6 +77,8 @@ class Args:
     """train on CUDA when it is available"""
     torch_threads: int = 1
     """torch CPU threads (one is fastest and steadiest for these small networks)"""
+    async_env: bool = False
+    """td3, sac: step the env in a process of its own while the learner updates (faster where a core is free)"""
     eval_freq: int = 10_000
     """evaluate the deterministic policy every this many steps; the best one is kept"""
     eval_episodes: int = 10
@@ -245,6 +248,54 @@ def make_env(env_id: str, seed: int) -> gym.Env:
     env = gym.wrappers.RecordEpisodeStatistics(env)
     env.action_space.seed(seed)
     return env
+
+
+class SubprocessEnv:
+    """make_env(env_id, seed) in a process of its own (--async-env). step_async sends the action and returns at once,
+    so that the env's physics runs while the learner updates; step_wait returns what env.step would have."""
+
+    def __init__(self, env_id: str, seed: int):
+        context = multiprocessing.get_context("spawn")
+        self.conn, child_conn = context.Pipe()
+        self.process = context.Process(target=env_worker, args=(child_conn, env_id, seed), daemon=True)
+        self.process.start()
+        child_conn.close()
+        self.observation_space, self.action_space = self.receive()  # copies; the action space's seeded RNG too
+
+    def receive(self):
+        kind, value = self.conn.recv()
+        if kind == "error":
+            sys.exit(value)
+        return value
+
+    def reset(self, **kwargs):
+        self.conn.send(("reset", kwargs))
+        return self.receive()
+
+    def step_async(self, action):
+        self.conn.send(("step", action))
+
+    def step_wait(self):
+        return self.receive()
+
+    def close(self):
+        self.conn.send(("close", None))
+        self.process.join()
+
+
+def env_worker(conn, env_id: str, seed: int):
+    """The loop of SubprocessEnv's process: make the env, then reset, step or close it on request."""
+    try:
+        env = make_env(env_id, seed)
+        conn.send(("ok", (env.observation_space, env.action_space)))
+        while (request := conn.recv())[0] != "close":
+            command, arg = request
+            conn.send(("ok", env.reset(**arg) if command == "reset" else env.step(arg)))
+        env.close()
+    except SystemExit as e:  # make_base_env's one-line errors
+        conn.send(("error", str(e)))
+    except Exception as e:
+        conn.send(("error", f"error: the env process of --async-env failed: {type(e).__name__}: {e}"))
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -668,7 +719,7 @@ class SAC:
 
 def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
     """TD3 or SAC on the true reward, one update per env step; returns the path of the best expert checkpoint."""
-    env = make_env(args.env_id, args.seed)
+    env = SubprocessEnv(args.env_id, args.seed) if args.async_env else make_env(args.env_id, args.seed)
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
     learner = (TD3 if args.algo == "td3" else SAC)(args, obs_dim, act_dim, env.action_space.low, env.action_space.high, device)
     rb = ReplayBuffer(min(args.buffer_size, args.total_timesteps), obs_dim, act_dim, device)
@@ -693,7 +744,14 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
             action = env.action_space.sample()
         else:
             action = learner.explore(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
-        next_obs, reward, terminated, truncated, info = env.step(action)
+        if args.async_env:
+            env.step_async(action)  # the env steps in its process while the learner updates
+        if global_step >= args.learning_starts:  # on the replay before this step's transition, with or without async
+            losses = learner.update(rb.sample(args.batch_size), global_step)
+            if global_step % 1000 == 0:
+                for key, value in losses.items():
+                    writer.add_scalar(key, value.item(), global_step)
+        next_obs, reward, terminated, truncated, info = env.step_wait() if args.async_env else env.step(action)
         # terminated stops bootstrapping; truncated (time limit) does not: the stored next_obs is the real s'
         rb.add(obs, action, float(reward), next_obs, terminated)
         obs = next_obs
@@ -705,12 +763,6 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
             if "task_success" in info:  # Assistive Gym's count of the goal reached
                 writer.add_scalar("charts/task_success", float(info["task_success"]), global_step)
             obs, _ = env.reset()
-
-        if global_step >= args.learning_starts:
-            losses = learner.update(rb.sample(args.batch_size), global_step)
-            if global_step % 1000 == 0:
-                for key, value in losses.items():
-                    writer.add_scalar(key, value.item(), global_step)
 
         step = global_step + 1
         if step % args.log_freq == 0:
@@ -975,6 +1027,8 @@ def check_env(args: Args):
         sys.exit(
             f"error: --algo {args.algo} trains gymnasium envs only; {args.env_id} is an Assistive Gym env: use --algo sac"
         )
+    if args.algo in ("td3", "sac") and args.learning_starts < 1:
+        sys.exit("error: --learning-starts must be at least 1: each update samples the transitions before its step")
     try:
         env = make_base_env(args.env_id)
     except gym.error.Error as e:

@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import CONTINUOUS_ARM_ENV, error_line, run_script, scalars
+from conftest import CONTINUOUS_ARM_ENV, assert_same, error_line, run_script, scalars
 
 import collect_experts
 import vlbirl_sac_assistive as v
@@ -349,6 +349,57 @@ def test_collect_sac_resumes_from_its_last_checkpoint(tmp_path):
     )
     assert "resumed" in proc.stdout and "at step 200" in proc.stdout
     assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 400
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_collect_async_env_trains_exactly_as_the_env_in_process(algo, tmp_path):
+    """--async-env only moves the env into its own process: the same random actions before learning starts (the
+    action space's seeded RNG crosses over), the same updates, the same replay and networks at the end."""
+    common = ("--env-id", CONTINUOUS_ARM_ENV, "--algo", algo, "--total-timesteps", "300", "--learning-starts", "150")
+    common += ("--checkpoint-freq", "300", "--eval-freq", "300", "--eval-episodes", "1", "--hidden-sizes", "16")
+    common += ("--num-episodes", "1")
+    states = []
+    for name, flags in (("sync", ()), ("async", ("--async-env",))):
+        runs = tmp_path / name
+        run_script("collect_experts.py", *common, *flags, "--runs-dir", str(runs), "--output", str(tmp_path / f"{name}.npz"))
+        (run_dir,) = glob.glob(str(runs / "*"))
+        states.append(torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True))
+    for state in states:
+        del state["wall_time_s"], state["versions"]
+    assert_same(*states)
+    assert len(states[0]["buffer"]["obs"]) == 300
+
+
+def test_async_env_steps_as_the_env_does_and_passes_on_its_failure():
+    env, local = collect_experts.SubprocessEnv(CONTINUOUS_ARM_ENV, 3), collect_experts.make_env(CONTINUOUS_ARM_ENV, 3)
+    try:
+        np.testing.assert_array_equal(env.reset(seed=5)[0], local.reset(seed=5)[0])
+        action = env.action_space.sample()
+        np.testing.assert_array_equal(action, local.action_space.sample())  # the seeded RNG came across
+        env.step_async(action)
+        for got, want in zip(env.step_wait(), local.step(action), strict=True):
+            np.testing.assert_array_equal(got, want)
+    finally:
+        env.close()
+    with pytest.raises(SystemExit, match="^error: the env process of --async-env failed: NameNotFound"):
+        collect_experts.SubprocessEnv("NoSuchEnv-v0", 1)
+
+
+def test_collect_off_policy_needs_a_random_step_before_its_first_update(tmp_path):
+    msg = error_line(
+        "collect_experts.py",
+        "--env-id",
+        CONTINUOUS_ARM_ENV,
+        "--algo",
+        "sac",
+        "--learning-starts",
+        "0",
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        "--output",
+        str(tmp_path / "x.npz"),
+    )
+    assert "--learning-starts must be at least 1" in msg
 
 
 def test_runs_on_the_shipped_reacher_demos(tmp_path):
