@@ -97,7 +97,7 @@ def test_collect_and_vlbirl_run_end_to_end_on_feeding(tmp_path):
         "collect_experts.py",
         *("--env-id", "FeedingSawyer-v1", "--algo", "sac", "--total-timesteps", "400", "--learning-starts", "200"),
         *("--hidden-sizes", "32", "32", "--eval-freq", "400", "--eval-episodes", "1", "--num-episodes", "2"),
-        *("--output", demos, *common),
+        *("--async-env", "--output", demos, *common),  # as docs/assistive_gym.md runs it: the env in its own process
     )
     with np.load(demos, allow_pickle=False) as data:
         assert data["obs"].shape == (400, 25) and data["episode_success"].shape == (2,)
