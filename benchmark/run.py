@@ -45,7 +45,7 @@ class Args:
     """extra flags for the script, given with an equals sign: --extra="--mean-coef 0" """
 
 
-IGNORED = ("exp_name", "runs_dir")  # where a run is written, not what it computes
+IGNORED = ("exp_name", "runs_dir", "resume", "checkpoint_freq", "progress_freq")  # where and how a run is kept and shown
 BEFORE_FLAG = {"absorbing_reward": "learned"}  # what a flag's setting was, in effect, in runs made before it existed
 
 

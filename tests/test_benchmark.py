@@ -147,6 +147,14 @@ def test_run_reads_a_finished_run_whose_flags_match_and_fills_in_flags_newer_tha
     assert bench_run.find_summary(str(tmp_path / "runs"), *other) is None
 
 
+def test_run_reads_a_resumed_run_as_the_run_it_finished(tmp_path):
+    wanted, defaults = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
+    os.makedirs(tmp_path / "runs" / "a")
+    with open(tmp_path / "runs" / "a" / "summary.json", "w") as f:  # stopped, resumed with its folder, finished
+        json.dump({"args": {**wanted, "resume": "runs/a", "checkpoint_freq": 5000, "progress_freq": 60.0}}, f)
+    assert bench_run.find_summary(str(tmp_path / "runs"), wanted, defaults)["run_dir"].endswith("a")
+
+
 # ----- benchmark/grid.py -----
 
 

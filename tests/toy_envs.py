@@ -67,6 +67,38 @@ class SeedEcho(gym.Env):
         return np.array([self.value], np.float32), self.value, True, False, {}
 
 
+class Mimic(gym.Env):
+    """A task any working imitation learner solves in seconds: each step shows x = tanh(z), z ~ N(0, 1), drawn from
+    the env's seeded RNG whatever the action, and pays -(a - x)^2; the expert plays a = x. Ten steps, then the time
+    limit.
+    With `discrete`, x is 0 or 1, the actions are 0 and 1, and a == x pays 1."""
+
+    def __init__(self, discrete: bool = False, render_mode: str | None = None):
+        self.discrete, self.render_mode, self.x = discrete, render_mode, 0.0
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.action_space = gym.spaces.Discrete(2) if discrete else gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def draw(self) -> np.ndarray:
+        # from a normal, not as the action space samples: seeded alike, the two would draw the same numbers
+        z = self.np_random.normal()
+        self.x = float(z > 0) if self.discrete else float(np.tanh(z))
+        return np.array([self.x], np.float32)
+
+    def expert_action(self):
+        return int(self.x) if self.discrete else np.array([self.x], np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self.draw(), {}
+
+    def step(self, action):
+        reward = float(int(action) == int(self.x)) if self.discrete else -float((np.asarray(action)[0] - self.x) ** 2)
+        return self.draw(), reward, False, False, {}
+
+
+for env_id, discrete in (("Mimic-v0", False), ("Mimic-discrete-v0", True)):
+    if env_id not in gym.registry:
+        gym.register(env_id, Mimic, max_episode_steps=10, kwargs=dict(discrete=discrete))
 if "SeedEcho-v0" not in gym.registry:
     gym.register("SeedEcho-v0", SeedEcho, max_episode_steps=10)
 if "Countdown-uneven-v0" not in gym.registry:
