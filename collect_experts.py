@@ -522,6 +522,30 @@ def best_so_far(best_path: str, resumed_best: float) -> float:
     return max(resumed_best, torch.load(best_path, map_location="cpu", weights_only=True)["eval_return"])
 
 
+RESUME_MUST_MATCH = ("env_id", "algo", "hidden_sizes", "num_envs")  # what a resumed training shares with its start
+
+
+def load_resume(resume_path: str, args: Args, device: torch.device) -> dict:
+    """A stopped training's resume.pt, refused with one line if this command line trains another env, learner or
+    network than the one it holds (resume.pt written before commit 5fff513 records no arguments to check)."""
+    state = torch.load(resume_path, map_location=device, weights_only=True)
+    saved = state.get("args", {})
+    differ = [k for k in RESUME_MUST_MATCH if k in saved and json.dumps(saved[k]) != json.dumps(getattr(args, k))]
+    if differ:
+        was, now = as_flags({k: saved[k] for k in differ}), as_flags({k: getattr(args, k) for k in differ})
+        sys.exit(f"error: {resume_path} was trained with {was}, not {now}: give its flags to resume it")
+    return state
+
+
+def as_flags(values: dict) -> str:
+    """{"hidden_sizes": (256, 256)} as the command line writes it: --hidden-sizes 256 256."""
+    parts = []
+    for key, value in values.items():
+        value = " ".join(map(str, value)) if isinstance(value, (list, tuple)) else value
+        parts.append(f"--{key.replace('_', '-')} {value}")
+    return " ".join(parts)
+
+
 def env_action(policy: nn.Module, obs: np.ndarray, env: gym.Env, device: torch.device):
     """The policy's deterministic action for one observation, as env.step takes it."""
     action = policy.act(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()
@@ -728,7 +752,7 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
     resume_path = os.path.join(run_dir, "resume.pt")
     best_path = os.path.join(run_dir, "expert.pt")
     if os.path.exists(resume_path):
-        state = torch.load(resume_path, map_location=device, weights_only=True)
+        state = load_resume(resume_path, args, device)
         for key in learner.state_keys:
             getattr(learner, key).load_state_dict(state[key])
         rb.load_state_dict(state["buffer"])
@@ -781,6 +805,7 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
                 best_return=best_return,
                 wall_time_s=time_before + time.time() - start_time,
                 versions=library_versions(),
+                args=asdict(args),
             )
             save_atomic(state, resume_path)
     sps = (args.total_timesteps - start_step) / (time.time() - start_time)
@@ -840,7 +865,7 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
     start_step, best_return, time_before = 0, -math.inf, 0.0
     resume_path, best_path = os.path.join(run_dir, "resume.pt"), os.path.join(run_dir, "expert.pt")
     if os.path.exists(resume_path):
-        state = torch.load(resume_path, map_location=device, weights_only=True)
+        state = load_resume(resume_path, args, device)
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
         if args.normalize_reward:
@@ -937,6 +962,7 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
                 "best_return": best_return,
                 "wall_time_s": time_before + time.time() - start_time,
                 "versions": library_versions(),
+                "args": asdict(args),
             }
             if args.normalize_reward:
                 rms = envs.return_rms

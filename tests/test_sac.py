@@ -349,6 +349,9 @@ def test_collect_sac_resumes_from_its_last_checkpoint(tmp_path):
     )
     assert "resumed" in proc.stdout and "at step 200" in proc.stdout
     assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 400
+    other = [a if a != "16" else "32" for a in common]  # another network than the one resume.pt holds
+    msg = error_line("collect_experts.py", *other, "--total-timesteps", "600", "--resume", run_dir, "--output", "c.npz")
+    assert "was trained with --hidden-sizes 16, not --hidden-sizes 32: give its flags" in msg
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
