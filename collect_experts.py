@@ -8,7 +8,7 @@ one on-policy loop), so that it depends on no other script of the project.
 
     python collect_experts.py --env-id Hopper-v4 --algo td3 --total-timesteps 1000000 --output experts/Hopper-v4.npz
     python collect_experts.py --env-id Hopper-v4 --from-checkpoint experts/Hopper-v4.pt --num-episodes 25 --overwrite
-    python collect_experts.py --env-id Hopper-v4 --resume runs/Hopper-v4__expert_td3__1__1765700000
+    python collect_experts.py --env-id Hopper-v4 --total-timesteps 1000000 --resume runs/Hopper-v4__expert_td3__1__1765700000
     python collect_experts.py --env-id Reacher-v4 --algo sac --total-timesteps 100000 --hidden-sizes 256 256
 
 A training run keeps the best deterministic checkpoint seen at its evaluations and records the demonstrations from
