@@ -1053,6 +1053,10 @@ def check_env(args: Args):
         sys.exit(
             f"error: --algo {args.algo} trains gymnasium envs only; {args.env_id} is an Assistive Gym env: use --algo sac"
         )
+    if args.async_env and args.algo in ("ppo", "a2c"):
+        sys.exit(
+            f"error: --async-env is for --algo td3 and sac; {args.algo} already steps its {args.num_envs} envs in parallel"
+        )
     if args.algo in ("td3", "sac") and args.learning_starts < 1:
         sys.exit("error: --learning-starts must be at least 1: each update samples the transitions before its step")
     try:

@@ -403,6 +403,9 @@ def test_collect_off_policy_needs_a_random_step_before_its_first_update(tmp_path
         str(tmp_path / "x.npz"),
     )
     assert "--learning-starts must be at least 1" in msg
+    msg = error_line("collect_experts.py", "--env-id", CONTINUOUS_ARM_ENV, "--algo", "ppo", "--async-env",
+                     "--runs-dir", str(tmp_path / "runs"), "--output", str(tmp_path / "x.npz"))  # fmt: skip
+    assert "--async-env is for --algo td3 and sac" in msg
 
 
 def test_runs_on_the_shipped_reacher_demos(tmp_path):
