@@ -388,20 +388,9 @@ def test_async_env_steps_as_the_env_does_and_passes_on_its_failure():
         collect_experts.SubprocessEnv("NoSuchEnv-v0", 1)
 
 
-def test_collect_off_policy_needs_a_random_step_before_its_first_update(tmp_path):
-    msg = error_line(
-        "collect_experts.py",
-        "--env-id",
-        CONTINUOUS_ARM_ENV,
-        "--algo",
-        "sac",
-        "--learning-starts",
-        "0",
-        "--runs-dir",
-        str(tmp_path / "runs"),
-        "--output",
-        str(tmp_path / "x.npz"),
-    )
+def test_collect_refuses_the_flags_it_cannot_honour(tmp_path):
+    msg = error_line("collect_experts.py", "--env-id", CONTINUOUS_ARM_ENV, "--algo", "sac", "--learning-starts", "0",
+                     "--runs-dir", str(tmp_path / "runs"), "--output", str(tmp_path / "x.npz"))  # fmt: skip
     assert "--learning-starts must be at least 1" in msg
     msg = error_line("collect_experts.py", "--env-id", CONTINUOUS_ARM_ENV, "--algo", "ppo", "--async-env",
                      "--runs-dir", str(tmp_path / "runs"), "--output", str(tmp_path / "x.npz"))  # fmt: skip
