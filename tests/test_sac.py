@@ -368,7 +368,7 @@ def test_collect_async_env_trains_exactly_as_the_env_in_process(algo, tmp_path):
         (run_dir,) = glob.glob(str(runs / "*"))
         states.append(torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True))
     for state in states:
-        del state["wall_time_s"], state["versions"]
+        del state["wall_time_s"], state["versions"], state["args"]  # where and how it ran
     assert_same(*states)
     assert len(states[0]["buffer"]["obs"]) == 300
 
