@@ -143,7 +143,8 @@ def guard_imports(envs: pathlib.Path) -> list[str]:
 
 def batch_ids(envs: pathlib.Path) -> list[str]:
     """Edit 2: the last id of a batch of bodies."""
-    for path in base_envs(envs):
+    paths = base_envs(envs)
+    for path in paths:
         edit(
             path,
             "batch ids",
@@ -152,7 +153,7 @@ def batch_ids(envs: pathlib.Path) -> list[str]:
             r"last_sphere_id  MARK",
             1,
         )
-    return [path.name for path in base_envs(envs)]
+    return [path.name for path in paths]
 
 
 def joint_limits(envs: pathlib.Path) -> list[str]:
