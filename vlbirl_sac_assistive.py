@@ -600,6 +600,16 @@ def irl_update(
     }
 
 
+def policy_batch(rb: ReplayBuffer, batch_size: int, absorbing: bool) -> tuple[torch.Tensor, ...]:
+    """A minibatch (s, a, s', terminated) from B for the policy update of Algorithm 1, line 9: with absorbing states,
+    without the self-loops at s_abs, which teach C_theta and R_phi only (V(s_abs) is computed, never learned)."""
+    obs, actions, next_obs, terminations, _ = rb.sample(batch_size)
+    if not absorbing:
+        return obs, actions, next_obs, terminations
+    real = obs[:, -1] == 0
+    return obs[real], actions[real], next_obs[real], terminations[real]
+
+
 def sac_critic_loss(qf: TwinQ, obs, actions, target_q) -> torch.Tensor:
     """Both critics regress on the one soft target: sum over the two of their mean squared errors."""
     return F.mse_loss(qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
@@ -1144,15 +1154,7 @@ if __name__ == "__main__":
 
         # Algorithm 1, line 9: update pi_psi by SAC on the learned reward, recomputed from R_phi at each step
         for _ in range(args.gradient_steps):
-            b_obs, b_actions, b_next_obs, b_terminations, _ = rb.sample(args.batch_size)
-            if absorbing:  # the self-loops at s_abs teach C_theta and R_phi only; V(s_abs) is computed
-                real = b_obs[:, -1] == 0
-                b_obs, b_actions, b_next_obs, b_terminations = (
-                    b_obs[real],
-                    b_actions[real],
-                    b_next_obs[real],
-                    b_terminations[real],
-                )
+            b_obs, b_actions, b_next_obs, b_terminations = policy_batch(rb, args.batch_size, absorbing)
             alpha = log_alpha.detach().exp()
             target_q = sac_target(reward_net, actor, qf_target, alpha, b_obs, b_actions, b_next_obs, b_terminations, args)
             qf_loss = sac_critic_loss(qf, b_obs, b_actions, target_q)

@@ -35,7 +35,7 @@ MUTATIONS = [
     ("policy noise unclipped", "(torch.randn_like(actions) * args.policy_noise).clamp(-args.noise_clip, args.noise_clip)", "(torch.randn_like(actions) * args.policy_noise)"),
     ("actor follows -Q (ascent lost)", "actor_loss = -qf.q1(b_obs, actor(b_obs)).mean()", "actor_loss = qf.q1(b_obs, actor(b_obs)).mean()"),
     ("IRL on learner pairs only as expert", "e_obs, e_actions, e_next_obs, e_terminations = (expert[k][idx] for k in expert_data)", "e_obs, e_actions, e_next_obs, e_terminations = l_obs, l_actions, l_next_obs, l_terminations"),
-    ("self-loops kept in TD3 batch", "real = b_obs[:, -1] == 0", "real = b_obs[:, -1] >= 0"),
+    ("self-loops kept in TD3 batch", "real = obs[:, -1] == 0", "real = obs[:, -1] >= 0"),
 ]
 # fmt: on
 

@@ -110,6 +110,43 @@ def test_sac_target_bootstraps_from_the_computed_value_of_the_absorbing_state():
     torch.testing.assert_close(target, expected)
 
 
+@pytest.mark.parametrize("v", [vlbirl_td3, vlbirl_sac_assistive], ids=["td3", "sac"])
+def test_the_policy_update_never_sees_the_self_loops_at_the_absorbing_state(v):
+    """B holds (s, a, s_abs) and the self-loop (s_abs, a_0, s_abs) at each termination; the policy's minibatch keeps
+    the first (its target bootstraps from V(s_abs)) and drops the second."""
+    rb = v.ReplayBuffer(8, 3, 1, torch.device("cpu"))
+    s_abs = v.absorbing_state(3)
+    for i in range(4):
+        rb.add(np.array([i, 1.0, 0.0]), np.array([0.5]), 1.0, s_abs, False)
+        rb.add(s_abs, np.zeros(1), 0.0, s_abs, False)
+    torch.manual_seed(0)
+    obs, actions, next_obs, terminations = v.policy_batch(rb, 64, absorbing=True)
+    assert 0 < len(obs) < 64 and (obs[:, -1] == 0).all() and (next_obs == torch.as_tensor(s_abs)).all()
+    assert len(actions) == len(terminations) == len(obs)
+    assert len(v.policy_batch(rb, 64, absorbing=False)[0]) == 64  # without absorbing states, nothing is dropped
+
+
+def test_td3_target_smoothing_noise_is_clipped():
+    """TD3's target policy smoothing: pi'(s') + clip(N(0, policy_noise), -noise_clip, noise_clip), however large the
+    noise's std (a target critic that returns max |a| shows the action it was given)."""
+    v = vlbirl_td3
+    torch.manual_seed(0)
+    reward_net = v.RewardNet(3, 2, (8,))
+    actor = v.Actor(3, 2, (8,), -np.ones(2) * 4, np.ones(2) * 4)  # action scale 4: the clip is in its units
+    with torch.no_grad():
+        actor.net[-1].weight.zero_(), actor.net[-1].bias.zero_()  # pi'(s') = 0 everywhere
+
+    class LargestAction(torch.nn.Module):
+        def forward(self, obs, act):
+            return act.abs().amax(-1).expand(2, -1)
+
+    obs, actions, next_obs = torch.randn(256, 3), torch.zeros(256, 2), torch.randn(256, 3)
+    args = SimpleNamespace(policy_reward="mean", policy_noise=100.0, noise_clip=0.1, gamma=1.0)
+    target = v.td3_target(reward_net, actor, LargestAction(), obs, actions, next_obs, torch.zeros(256), args)
+    largest = target - reward_net(obs, actions)[0].detach()  # |a'| largest component
+    assert largest.max() <= 0.1 * 4 + 1e-5 and largest.min() > 0.1 * 4 * 0.99  # std 100 clipped to 0.1, times scale 4
+
+
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
 def test_gradient_penalty_of_a_linear_classifier_is_its_closed_form(v):
     """C(x) = w.x + b has gradient w everywhere: the penalty is (||w|| - 1)^2 at every interpolate."""
