@@ -412,7 +412,7 @@ class RewardNet(nn.Module):
 
 
 class ReplayBuffer:
-    """B of Algorithm 1, and SAC's replay: (s, a, s', terminated) and the true reward, kept only for logging."""
+    """B of Algorithm 1, and the learner's replay: (s, a, s', terminated) and the true reward, kept only for logging."""
 
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, device: torch.device):
         self.capacity, self.ptr, self.size = capacity, 0, 0

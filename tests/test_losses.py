@@ -304,6 +304,8 @@ def test_the_irl_core_is_the_same_text_in_the_three_scripts():
         text = inspect.getsource(getattr(v, name))
         for module in (vlbirl_ppo, vlbirl_sac_assistive):
             assert inspect.getsource(getattr(module, name)) == text, f"{name} of {module.__name__} differs"
+    for name in ("ReplayBuffer", "policy_batch"):  # the off-policy learners' B and its policy minibatch
+        assert inspect.getsource(getattr(vlbirl_sac_assistive, name)) == inspect.getsource(getattr(v, name)), name
 
 
 def test_td3_target_takes_the_smaller_of_the_two_target_critics():
