@@ -12,7 +12,7 @@
 - Learning curves (evaluation return against env steps) and the ILE curve, mean and spread over seeds, from
   each run's TensorBoard log.
 
-    python benchmark/aggregate.py --grid benchmark/results/grid --out benchmark/results
+    python benchmark/aggregate.py --grid benchmark/results/grid-medium --out benchmark/results/medium
 """
 
 import csv
@@ -68,9 +68,9 @@ PAPER = {  # the paper's Tables 1 (optimal), 2 (noisy) and 3 (Assistive Gym): (V
 
 @dataclass
 class Args:
-    grid: str = "benchmark/results/grid"
+    grid: str = "benchmark/results/grid-reduced"
     """the folder of benchmark/grid.py (--out there)"""
-    out: str = "benchmark/results"
+    out: str = "benchmark/results/reduced"
     """where tables.md, runs.csv and the PNG plots are written"""
 
 

@@ -1,9 +1,10 @@
 """The paper's comparison as one command: methods x environments x demonstrations x seeds.
 
 Each cell is one run of a VLB-IRL script or of benchmark/baselines.py, in its own folder
-`{out}/runs/{env}/{demos}/{method}/seed{n}/`, with its log (log.txt) and the run folder that writes summary.json.
-A cell whose summary.json exists is skipped, so an interrupted grid resumes where it stopped; a cell whose run
-failed or was stopped is run again in a new run folder beside the old one (nothing is deleted). The transfer
+`{out}/runs/{env}/{demos}/{method}/seed{n}/` (`{out}` is one folder per budget, benchmark/results/grid-{budget}),
+with its log (log.txt) and the run folder that writes summary.json. A cell with a summary.json of the cell's env
+steps is skipped, so an interrupted grid resumes where it stopped; a cell whose run failed or was stopped, or ran
+for other env steps (`--steps`), is run again in a new run folder beside the old one (nothing is deleted). The transfer
 methods train a fresh learner on the frozen reward of the same cell's vlbirl (best.pt) or airl (reward.pt) run.
 At the end it runs `python benchmark/aggregate.py --grid {out} --out {tables}` for the tables and plots.
 
@@ -78,9 +79,9 @@ class Args:
     """env steps of every run"""
     jobs: int = 1
     """runs at a time (one torch thread each); with --executor slurm, the jobs queued at once"""
-    out: str = "benchmark/results/grid"
-    """the grid's folder"""
-    tables: str = "benchmark/results"
+    out: Annotated[str | None, shown("benchmark/results/grid-{budget}", "DIR")] = None
+    """the grid's folder, one per budget (a 25k-step Hopper run must not stand for a 300k one)"""
+    tables: Annotated[str | None, shown("benchmark/results/{budget}", "DIR")] = None
     """where benchmark/aggregate.py writes the tables and plots at the end"""
     dry_run: bool = False
     """print the commands of the cells left to run, and run nothing"""
@@ -107,9 +108,13 @@ def cell_dir(out: str, env_id: str, demos: str, method: str, seed: int) -> str:
     return os.path.join(out, "runs", env_id, demos, method, f"seed{seed}")
 
 
-def finished(cell: str) -> str | None:
-    """The newest summary.json of a cell's runs, or None."""
-    summaries = sorted(glob.glob(os.path.join(cell, "*", "summary.json")), key=os.path.getmtime)
+def finished(cell: str, steps: int) -> str | None:
+    """The newest summary.json of a cell's runs asked for `steps` env steps (--total-timesteps), or None."""
+    summaries = []
+    for path in sorted(glob.glob(os.path.join(cell, "*", "summary.json")), key=os.path.getmtime):
+        with open(path) as f:
+            if json.load(f)["args"]["total_timesteps"] == steps:
+                summaries.append(path)
     return summaries[-1] if summaries else None
 
 
@@ -125,7 +130,7 @@ def command(args: Args, env_id: str, demos: str, method: str, seed: int, steps: 
     if demos.startswith("optimal-"):
         common += ["--num-expert-episodes", demos.split("-")[1]]
     if method in DEPENDS:
-        source = finished(cell_dir(args.out, env_id, demos, DEPENDS[method], seed))
+        source = finished(cell_dir(args.out, env_id, demos, DEPENDS[method], seed), steps)
         if source is None:
             return None
         reward = os.path.join(os.path.dirname(source), "best.pt" if method == "vlbirl_transfer" else "reward.pt")
@@ -211,6 +216,8 @@ if __name__ == "__main__":
         if args.stage not in STAGES:
             sys.exit(f"error: no --stage {args.stage}; the stages are {' '.join(map(str, STAGES))}")
         args.envs, args.demos, args.methods, args.seeds = (list(x) for x in STAGES[args.stage])
+    args.out = args.out or f"benchmark/results/grid-{args.budget}"
+    args.tables = args.tables or f"benchmark/results/{args.budget}"
     if args.executor == "slurm" and not args.slurm_partition:
         sys.exit("error: --executor slurm needs --slurm-partition (sinfo lists your cluster's)")
     unknown = sorted(set(args.methods) - set(METHODS))
@@ -235,7 +242,7 @@ if __name__ == "__main__":
         for method in order
         for demos in args.demos
         for seed in args.seeds
-        if not finished(cell_dir(args.out, env_id, demos, method, seed))
+        if not finished(cell_dir(args.out, env_id, demos, method, seed), args.steps or BUDGETS[args.budget][env_id])
     ]
     total = len(pending)
     print(f"{total} runs to go in {args.out}", flush=True)

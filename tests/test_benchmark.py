@@ -167,14 +167,16 @@ def test_grid_skips_finished_cells_and_chains_transfers(tmp_path):
         f"vlbirl_td3.py --env-id {TINY_ENV} --expert-data experts/{TINY_ENV}-noisy.npz --total-timesteps 1000" in proc.stdout
     )
     assert "after its vlbirl run" in proc.stdout and "after its airl run" in proc.stdout
-    # a finished vlbirl run: its cell is skipped, and its transfer cell takes that run's best.pt
-    run_dir = os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1), "run_a")
-    os.makedirs(run_dir)
-    with open(os.path.join(run_dir, "summary.json"), "w") as f:
-        json.dump({}, f)
-    proc = run_script("benchmark/grid.py", *flags)
-    assert proc.stdout.splitlines()[0] == f"11 runs to go in {out}"
-    assert f"--reward-checkpoint {os.path.join(run_dir, 'best.pt')}" in proc.stdout
+    # a finished vlbirl run of other env steps (another budget's) does not count: its cell still runs
+    cell = grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1)
+    for name, steps in (("run_a", 500), ("run_b", 1000)):
+        os.makedirs(os.path.join(cell, name))
+        with open(os.path.join(cell, name, "summary.json"), "w") as f:
+            json.dump({"total_timesteps": steps - 24, "args": {"total_timesteps": steps}}, f)  # PPO rounds to rollouts
+        proc = run_script("benchmark/grid.py", *flags)
+        assert proc.stdout.splitlines()[0] == f"{12 if steps == 500 else 11} runs to go in {out}", name
+    # one of the cell's steps: the cell is skipped, and its transfer cell takes that run's best.pt
+    assert f"--reward-checkpoint {os.path.join(cell, 'run_b', 'best.pt')}" in proc.stdout
 
 
 def test_grid_medium_stages_name_their_cells():
