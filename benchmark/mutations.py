@@ -4,6 +4,7 @@ mutations the test suite catches.
 
     python benchmark/mutations.py                                          # vlbirl_td3.py, its unit tests
     python benchmark/mutations.py --script vlbirl_sac_assistive.py          # or vlbirl_ppo.py
+    python benchmark/mutations.py --part learner --script vlbirl_ppo.py     # only the learner's own mutations
     python benchmark/mutations.py -- tests/test_learning.py -k td3          # other tests (after --)
 
 The IRL core (the four losses, the gradient penalty, R_phi at s_abs) is the same text in the three scripts, so its
@@ -72,6 +73,7 @@ TESTS = {  # each script's unit tests
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--script", choices=list(LEARNER), default="vlbirl_td3.py")
+    parser.add_argument("--part", choices=["all", "core", "learner"], default="all", help="the IRL core's, the learner's")
     parser.add_argument("tests", nargs="*", help="pytest arguments (default: the script's unit tests)")
     cli = parser.parse_args()
     tests = cli.tests or TESTS[cli.script]
@@ -79,7 +81,8 @@ if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:
         copy = os.path.join(tmp, "repo")
         shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns("runs", ".git", "__pycache__", ".venv*"))
-        for name, old, new in IRL_CORE + LEARNER[cli.script]:
+        mutations = {"all": IRL_CORE + LEARNER[cli.script], "core": IRL_CORE, "learner": LEARNER[cli.script]}[cli.part]
+        for name, old, new in mutations:
             if original.count(old) != 1:
                 print(f"skipped  {name}: its line is not in {cli.script} once", flush=True)
                 continue
