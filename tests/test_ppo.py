@@ -47,6 +47,15 @@ def test_gae_stops_at_termination_and_bootstraps_through_truncation():
     torch.testing.assert_close(ret, adv + values)
 
 
+def test_gae_cuts_the_trace_at_a_truncation_mid_rollout_and_weighs_it_by_lambda():
+    """A time limit at t=1, then a new episode at t=2: every delta is 1 + 0.5 * 10 = 6 (truncation bootstraps), the
+    trace of t=1 stops there, and t=0 adds gamma * lambda = 0.25 of t=1's advantage."""
+    rewards, values, next_values = torch.ones(3, 1), torch.zeros(3, 1), torch.full((3, 1), 10.0)
+    term, trunc = torch.zeros(3, 1), torch.tensor([[0.0], [1.0], [0.0]])
+    adv, _ = v.gae(rewards, values, next_values, term, trunc, gamma=0.5, lam=0.5)
+    torch.testing.assert_close(adv.flatten(), torch.tensor([6.0 + 0.25 * 6.0, 6.0, 6.0]))
+
+
 def rollout(seed: int, true_rewards_scale: float):
     g = torch.Generator().manual_seed(seed)
     t, n = 6, 3
