@@ -71,17 +71,27 @@ class Mimic(gym.Env):
     """A task any working imitation learner solves in seconds: each step shows x = tanh(z), z ~ N(0, 1), drawn from
     the env's seeded RNG whatever the action, and pays -(a - x)^2; the expert plays a = x. Ten steps, then the time
     limit.
-    With `discrete`, x is 0 or 1, the actions are 0 and 1, and a == x pays 1."""
+    With `discrete`, x is one of 4 classes, shown one-hot, the actions are the 4 classes, and a == x pays 1: a policy
+    that has learned nothing maps all four right by chance once in 256 (with 2 classes, once in 4)."""
+
+    CLASSES = 4
 
     def __init__(self, discrete: bool = False, render_mode: str | None = None):
         self.discrete, self.render_mode, self.x = discrete, render_mode, 0.0
-        self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self.action_space = gym.spaces.Discrete(2) if discrete else gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        if discrete:
+            self.observation_space = gym.spaces.Box(0.0, 1.0, (self.CLASSES,), np.float32)
+            self.action_space = gym.spaces.Discrete(self.CLASSES)
+        else:
+            self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
 
     def draw(self) -> np.ndarray:
         # from a normal, not as the action space samples: seeded alike, the two would draw the same numbers
         z = self.np_random.normal()
-        self.x = float(z > 0) if self.discrete else float(np.tanh(z))
+        if self.discrete:  # the normal's quartiles: four classes of equal chance
+            self.x = int(np.searchsorted([-0.6745, 0.0, 0.6745], z))
+            return np.eye(self.CLASSES, dtype=np.float32)[self.x]
+        self.x = float(np.tanh(z))
         return np.array([self.x], np.float32)
 
     def expert_action(self):
