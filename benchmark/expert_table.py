@@ -23,17 +23,20 @@ PAPER = {
 }
 
 if __name__ == "__main__":
-    print("| file | expert | training steps | training wall time | episodes | return (mean +- std) | paper's expert | size |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    columns = ["file", "expert", "training steps", "training wall time", "episodes", "return (mean +- std)"]
+    columns += ["task success", "paper's expert", "size"]
+    print("| " + " | ".join(columns) + " |")
+    print("|" + " --- |" * len(columns))
     for path in sorted(glob.glob(os.path.join(ROOT, "experts", "*.npz"))):
         with np.load(path, allow_pickle=False) as f:
             meta, returns = json.loads(str(f["meta"])), f["episode_returns"]
+            success = f"{f['episode_success'].mean():.2f}" if "episode_success" in f.files else "-"  # Assistive Gym
         noisy = path.endswith("-noisy.npz")
         paper = PAPER.get(meta["env_id"].split("-")[0])
         paper_text = f"{paper[noisy]:.2f}" if paper and paper[noisy] is not None else "-"
         wall_text = f"{meta['training_wall_time_s'] / 60:.1f} min"
         print(
             f"| `experts/{os.path.basename(path)}` | {meta['algo'].upper()} | {meta['training_steps']:,} | {wall_text} | "
-            f"{len(returns)} | {returns.mean():.2f} +- {returns.std():.2f} | {paper_text} | "
+            f"{len(returns)} | {returns.mean():.2f} +- {returns.std():.2f} | {success} | {paper_text} | "
             f"{os.path.getsize(path) / 1e6:.2f} MB |"
         )

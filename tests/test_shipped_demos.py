@@ -12,9 +12,25 @@ import torch
 from conftest import ROOT, TINY_ENV, run_script
 
 import vlbirl_ppo
+import vlbirl_sac_assistive
 import vlbirl_td3
 
 SHIPPED = sorted(glob.glob(os.path.join(ROOT, "experts", "*.npz")))
+ASSISTIVE = ("FeedingSawyer", "BedBathingSawyer", "ScratchItchSawyer")
+try:
+    import assistive_gym  # noqa: F401
+
+    NO_ASSISTIVE_GYM = None
+except ImportError:
+    NO_ASSISTIVE_GYM = "Assistive Gym is not installed here: bash scripts/install_assistive_gym.sh installs it"
+
+
+def shipped_param(path: str):
+    """A shipped file; an Assistive Gym task's runs where Assistive Gym is installed (.ci/run's second venv)."""
+    if not os.path.basename(path).startswith(ASSISTIVE):
+        return pytest.param(path, id=os.path.basename(path))
+    marks = [pytest.mark.assistive_gym, pytest.mark.skipif(NO_ASSISTIVE_GYM is not None, reason=str(NO_ASSISTIVE_GYM))]
+    return pytest.param(path, id=os.path.basename(path), marks=marks)
 
 
 def read(path: str) -> dict[str, np.ndarray]:
@@ -38,15 +54,17 @@ def test_noisy_expert_is_below_the_optimal_one(env_id):
     assert noisy.mean() < optimal.mean()
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=os.path.basename)
+@pytest.mark.parametrize("path", [shipped_param(path) for path in SHIPPED])
 def test_shipped_demos_fit_their_env_and_replay(path):
     assert os.path.getsize(path) < 5 * 2**20, "shipped demonstration files stay under 5 MB"
     raw = read(path)
     meta = json.loads(str(raw["meta"]))
-    env = gym.make(meta["env_id"])
+    assistive = meta["env_id"].startswith(ASSISTIVE)
+    env = vlbirl_sac_assistive.make_base_env(meta["env_id"]) if assistive else gym.make(meta["env_id"])
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     # the script that learns from it accepts it (each loader checks the arrays against the env)
-    data = (vlbirl_ppo if discrete else vlbirl_td3).load_demonstrations(path, env)
+    script = vlbirl_ppo if discrete else vlbirl_sac_assistive if assistive else vlbirl_td3
+    data = script.load_demonstrations(path, env)
     if discrete:
         assert data["actions"].dtype == np.int64 and data["actions"].ndim == 1
     else:
