@@ -113,7 +113,7 @@ def finished(cell: str, steps: int) -> str | None:
     summaries = []
     for path in sorted(glob.glob(os.path.join(cell, "*", "summary.json")), key=os.path.getmtime):
         with open(path) as f:
-            if json.load(f)["args"]["total_timesteps"] == steps:
+            if json.load(f).get("args", {}).get("total_timesteps") == steps:
                 summaries.append(path)
     return summaries[-1] if summaries else None
 
