@@ -141,8 +141,8 @@ class Args:
     """entropy temperature, the initial one when --autotune"""
     autotune: bool = True
     """tune the temperature to keep the policy's entropy at --target-entropy (Haarnoja et al., 2018b)"""
-    target_entropy: Annotated[float | None, shown("-dim(A", "FLOAT")] = None
-    """the entropy that autotuning aims at)"""
+    target_entropy: Annotated[float | None, shown("-dim(A)", "FLOAT")] = None
+    """the entropy that autotuning aims at"""
     exploration_noise: float = 0.2
     """std of Gaussian noise on the policy's sampled actions, in half action ranges (the paper's 0.2; 0: plain SAC)"""
 
