@@ -94,8 +94,9 @@ class Args:
     """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 0.0
     """weight of DAC's gradient penalty on expert-learner interpolates (ours; 0 here, as the paper: 10 hurt LunarLander)"""
-    absorbing_reward: Literal["bounded", "learned", "floor"] = "bounded"
-    """R_phi's mean at s_abs: learned, held in [the batch's worst learner pair, best expert pair] (bounded; ours), or not"""
+    absorbing_reward: Literal["bounded", "learned", "floor", "average"] = "bounded"
+    """R_phi's mean at s_abs: learned; held in [the batch's worst learner pair, best expert pair] (bounded; ours); that
+    worst (floor); the mean of the batch's learner pairs (average)"""
     paper_exact: bool = False
     """the paper as written: --termination paper --mean-coef 0 --grad-penalty 0 (overrides those flags)"""
     policy_reward: Literal["mean", "sample"] = "mean"
@@ -476,13 +477,17 @@ def irl_update(
     reward_optimizer.step()
 
     mu, n_e = info["mu"].detach(), len(e_obs)
-    if reward_net.absorbing and args.absorbing_reward != "learned":  # R_phi(s_abs) held within the real pairs' range
+    if reward_net.absorbing and args.absorbing_reward != "learned":  # R_phi(s_abs) set from the real pairs' rewards
         with torch.no_grad():
             # over pairs not at s_abs; masked, not indexed, so that no update waits on the device
-            worst = torch.where(l_obs[:, -1] == 0, mu[n_e:], math.inf).amin()
+            real = l_obs[:, -1] == 0
+            worst = torch.where(real, mu[n_e:], math.inf).amin()
             best = torch.where(e_obs[:, -1] == 0, mu[:n_e], -math.inf).amax()
             mu_abs = reward_net.out_absorbing[0]
-            mu_abs.copy_(worst if args.absorbing_reward == "floor" else mu_abs.clamp(worst, best.clamp(min=worst)))
+            if args.absorbing_reward == "average":  # an end is worth the learner's average step, for ever
+                mu_abs.copy_((mu[n_e:] * real).sum() / real.sum().clamp(min=1))
+            else:
+                mu_abs.copy_(worst if args.absorbing_reward == "floor" else mu_abs.clamp(worst, best.clamp(min=worst)))
     return {
         "losses/classifier_loss": c_loss.detach(),
         "losses/reward_loss": r_loss.detach(),

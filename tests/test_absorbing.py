@@ -177,12 +177,13 @@ def test_gradient_penalty_leaves_out_pairs_with_the_absorbing_state(v):
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
-@pytest.mark.parametrize("kind", ["learned", "floor", "bounded"])
+@pytest.mark.parametrize("kind", ["learned", "floor", "bounded", "average"])
 @pytest.mark.parametrize("start", [-10.0, 10.0])
-def test_absorbing_reward_floor_bounded_and_learned_by_their_definitions(v, kind, start):
+def test_absorbing_reward_floor_bounded_average_and_learned_by_their_definitions(v, kind, start):
     """--absorbing-reward floor: after an IRL update, R_phi(s_abs)'s mean is the lowest mean R_phi gave a learner pair
     of the batch that is not at s_abs; bounded: the learned value held between that and the highest mean of an
-    expert pair (s_abs rows of either side do not count); learned: where the optimizer moved it."""
+    expert pair (s_abs rows of either side do not count); average: the mean over those learner pairs; learned: where
+    the optimizer moved it."""
     s_abs = torch.tensor([[0.0, 0.0, 1.0]])
     for seed in range(100):  # nets and batches where the expert's best reward is above the learner's worst
         torch.manual_seed(seed)
@@ -195,6 +196,7 @@ def test_absorbing_reward_floor_bounded_and_learned_by_their_definitions(v, kind
         l_batch = (l_obs, torch.randn(8, 2), l_next, torch.zeros(8))
         with torch.no_grad():  # the means the update sees (before its step)
             worst = reward_net(l_obs[:6], l_batch[1][:6])[0].min().item()
+            average = reward_net(l_obs[:6], l_batch[1][:6])[0].mean().item()
             best = reward_net(e_obs[:7], e_batch[1][:7])[0].max().item()
         if best > worst + 0.1:
             break
@@ -211,6 +213,8 @@ def test_absorbing_reward_floor_bounded_and_learned_by_their_definitions(v, kind
         assert after == pytest.approx(worst, abs=1e-6)
     elif kind == "bounded":
         assert after == pytest.approx(worst if start < 0 else best, abs=1e-6)
+    elif kind == "average":
+        assert after == pytest.approx(average, abs=1e-6) and worst < after < best
     else:
         assert after != start and abs(after - start) < 0.1  # one Adam step of 1e-2
 
