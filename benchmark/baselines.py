@@ -24,6 +24,7 @@ import random
 import sys
 import time
 from dataclasses import asdict, dataclass
+from importlib.metadata import version
 from typing import Annotated, Literal
 
 import gymnasium as gym
@@ -33,7 +34,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from vlbirl_td3 import correlation, evaluation_seeds  # noqa: E402  (the VLB-IRL scripts' protocol, not a copy)
+from vlbirl_td3 import correlation, evaluation_seeds, provenance  # noqa: E402  (the VLB-IRL scripts' protocol, not a copy)
 
 try:
     from imitation.algorithms import bc
@@ -380,6 +381,7 @@ if __name__ == "__main__":
         **agreement,
         "sps": global_step / wall if wall > 0 else 0.0,
         "wall_time_s": wall,
+        "provenance": {**provenance(), "imitation": version("imitation"), "stable_baselines3": version("stable-baselines3")},
         "args": asdict(args),
     }
     with open(os.path.join(run_dir, "summary.json"), "w") as f:

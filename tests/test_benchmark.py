@@ -29,7 +29,7 @@ baselines, grid, aggregate, bench_run = load("baselines"), load("grid"), load("a
 # what the tables read, in the summary.json of every method
 SUMMARY_KEYS = {"env_id", "seed", "total_timesteps", "eval_return_mean", "eval_return_std", "best_eval_return"}
 SUMMARY_KEYS |= {"expert_return_mean", "random_return_mean", "normalized_score", "ile", "reward_pearson", "reward_spearman"}
-SUMMARY_KEYS |= {"wall_time_s", "args"}
+SUMMARY_KEYS |= {"wall_time_s", "provenance", "args"}
 TINY_BASELINE = (
     *("--env-id", TINY_ENV, "--total-timesteps", "512", "--num-envs", "2", "--num-steps", "128", "--batch-size", "64"),
     *("--n-epochs", "1", "--demo-batch-size", "8", "--eval-freq", "256", "--eval-episodes", "1"),
@@ -86,6 +86,7 @@ def test_baseline_runs_write_the_vlbirl_summary(method, tiny_demos, tmp_path):
     )
     run_dir, summary = summary_of(runs)
     assert SUMMARY_KEYS <= set(summary) and summary["final_eval_episodes"] == 2
+    assert len(summary["provenance"]["git_commit"]) == 40 and summary["provenance"]["imitation"] == "1.0.1"
     expert, rand = summary["expert_return_mean"], summary["random_return_mean"]
     assert summary["normalized_score"] == pytest.approx((summary["eval_return_mean"] - rand) / (expert - rand))
     assert summary["total_timesteps"] == (512 if method == "gail" else 0)  # BC takes no env steps
