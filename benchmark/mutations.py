@@ -30,6 +30,7 @@ IRL_CORE = [
     ("var penalty off", "return kl + var_coef * var + mean_coef * penalty", "return kl + mean_coef * penalty"),
     ("variance not sigma^2", "var = sigma.pow(2).mean()", "var = sigma.mean()"),
     ("bounded: no upper clamp", "mu_abs.clamp(worst, best.clamp(min=worst))", "mu_abs.clamp(min=worst)"),
+    ("average: s_abs rows counted", "mu_abs.copy_((mu[n_e:] * real).sum() / real.sum().clamp(min=1))", "mu_abs.copy_(mu[n_e:].mean())"),
     ("self-loop index off by one", "ends = np.flatnonzero(terminated) + 1", "ends = np.flatnonzero(terminated)"),
     ("gp: no minus one", "penalty = (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2)", "penalty = torch.cat(grads, -1).norm(dim=-1).pow(2)"),
     ("reparam without noise", "return mu + sigma * torch.randn_like(mu), mu, sigma", "return mu, mu, sigma"),
