@@ -10,9 +10,10 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
   paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
 - PPO learns on r from R_phi, recomputed after each reward update; the environment reward is only logged and evaluated.
 - Discrete actions enter C_theta and R_phi one-hot. B is a FIFO of past rollouts, apart from PPO's on-policy batch.
-- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination absorbing`,
-  Kostrikov et al. 2019), the mean penalty `--mean-coef` and a gradient penalty on C_theta `--grad-penalty`; the
-  docs/paper.md ("Where episodes end") says why and what each does.
+- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination
+  absorbing`, Kostrikov et al. 2019; an end worth the learner's average step, `--absorbing-reward average`), the
+  mean penalty `--mean-coef` and a gradient penalty on C_theta `--grad-penalty`; docs/paper.md ("Where episodes
+  end") says why and what each does.
 
     python vlbirl_ppo.py --env-id LunarLander-v3
     python vlbirl_ppo.py --resume runs/LunarLander-v3__vlbirl_ppo__1__1797400000   # go on after a stop
@@ -94,9 +95,9 @@ class Args:
     """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 0.0
     """weight of DAC's gradient penalty on expert-learner interpolates (ours; 0 here, as the paper: 10 hurt LunarLander)"""
-    absorbing_reward: Literal["bounded", "learned", "floor", "average"] = "bounded"
-    """R_phi's mean at s_abs: learned; held in [the batch's worst learner pair, best expert pair] (bounded; ours); that
-    worst (floor); the mean of the batch's learner pairs (average)"""
+    absorbing_reward: Literal["average", "bounded", "floor", "learned"] = "average"
+    """R_phi's mean at s_abs: the mean of the batch's learner pairs (average; ours); held in [the batch's worst learner
+    pair, best expert pair] (bounded); that worst (floor); or learned"""
     paper_exact: bool = False
     """the paper as written: --termination paper --mean-coef 0 --grad-penalty 0 (overrides those flags)"""
     policy_reward: Literal["mean", "sample"] = "mean"

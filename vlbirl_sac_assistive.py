@@ -12,9 +12,10 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
   V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), is SAC's soft value.
 - Assistive Gym (old `gym` 0.21 API, installed from GitHub: docs/assistive_gym.md) is adapted to gymnasium; any
   gymnasium continuous-control env works as well, e.g. the robot-arm task Reacher-v4, whose demonstrations ship.
-- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination absorbing`,
-  Kostrikov et al. 2019), the mean penalty `--mean-coef`, a gradient penalty on C_theta `--grad-penalty`, and noise on
-  the expert actions that C_theta sees `--expert-noise`; docs/paper.md ("Where episodes end") says why and what each does.
+- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination
+  absorbing`, Kostrikov et al. 2019; an end worth the learner's average step, `--absorbing-reward average`), the
+  mean penalty `--mean-coef`, a gradient penalty on C_theta `--grad-penalty`, and noise on the expert actions that
+  C_theta sees `--expert-noise`; docs/paper.md ("Where episodes end") says why and what each does.
 
     python vlbirl_sac_assistive.py --env-id FeedingSawyer-v1
     python vlbirl_sac_assistive.py --env-id Reacher-v4
@@ -97,9 +98,9 @@ class Args:
     """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 10.0
     """weight of DAC's gradient penalty E[(||grad C_theta|| - 1)^2] on expert-learner interpolates (ours; 0: paper)"""
-    absorbing_reward: Literal["bounded", "learned", "floor", "average"] = "bounded"
-    """R_phi's mean at s_abs: learned; held in [the batch's worst learner pair, best expert pair] (bounded; ours); that
-    worst (floor); the mean of the batch's learner pairs (average)"""
+    absorbing_reward: Literal["average", "bounded", "floor", "learned"] = "average"
+    """R_phi's mean at s_abs: the mean of the batch's learner pairs (average; ours); held in [the batch's worst learner
+    pair, best expert pair] (bounded); that worst (floor); or learned"""
     expert_noise: bool = False
     """add the learner's exploration noise to the expert actions that C_theta sees (ours; off: the paper's)"""
     paper_exact: bool = False

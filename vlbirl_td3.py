@@ -9,9 +9,10 @@ Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui
 - R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. (11), read with sigmoid(A) for the
   paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
 - TD3 learns on r from R_phi, recomputed at every update; the environment reward is only logged and evaluated.
-- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination absorbing`,
-  Kostrikov et al. 2019), the mean penalty `--mean-coef`, a gradient penalty on C_theta `--grad-penalty`, and noise on
-  the expert actions that C_theta sees `--expert-noise`; docs/paper.md ("Where episodes end") says why and what each does.
+- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination
+  absorbing`, Kostrikov et al. 2019; an end worth the learner's average step, `--absorbing-reward average`), the
+  mean penalty `--mean-coef`, a gradient penalty on C_theta `--grad-penalty`, and noise on the expert actions that
+  C_theta sees `--expert-noise`; docs/paper.md ("Where episodes end") says why and what each does.
 
     python vlbirl_td3.py --env-id Hopper-v4
     python vlbirl_td3.py --resume runs/Hopper-v4__vlbirl_td3__1__1797400000   # go on after a stop
@@ -93,9 +94,9 @@ class Args:
     """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
     grad_penalty: float = 10.0
     """weight of DAC's gradient penalty E[(||grad C_theta|| - 1)^2] on expert-learner interpolates (ours; 0: paper)"""
-    absorbing_reward: Literal["bounded", "learned", "floor", "average"] = "bounded"
-    """R_phi's mean at s_abs: learned; held in [the batch's worst learner pair, best expert pair] (bounded; ours); that
-    worst (floor); the mean of the batch's learner pairs (average)"""
+    absorbing_reward: Literal["average", "bounded", "floor", "learned"] = "average"
+    """R_phi's mean at s_abs: the mean of the batch's learner pairs (average; ours); held in [the batch's worst learner
+    pair, best expert pair] (bounded); that worst (floor); or learned"""
     expert_noise: bool = False
     """add the learner's exploration noise to the expert actions that C_theta sees (ours; off: the paper's)"""
     paper_exact: bool = False

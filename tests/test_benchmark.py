@@ -140,10 +140,10 @@ def test_run_reads_a_finished_run_whose_flags_match_and_fills_in_flags_newer_tha
     os.makedirs(tmp_path / "runs" / "a")
     with open(tmp_path / "runs" / "a" / "summary.json", "w") as f:
         json.dump({"args": {**older, "exp_name": "x", "runs_dir": "elsewhere"}}, f)
-    # it did what --absorbing-reward learned does (BEFORE_FLAG), not what today's default, bounded, does
+    # it did what --absorbing-reward learned does (BEFORE_FLAG), not what today's default, average, does
     assert bench_run.find_summary(str(tmp_path / "runs"), wanted, defaults)["run_dir"].endswith("a")
     today = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
-    assert today[0]["absorbing_reward"] == "bounded" and bench_run.find_summary(str(tmp_path / "runs"), *today) is None
+    assert today[0]["absorbing_reward"] == "average" and bench_run.find_summary(str(tmp_path / "runs"), *today) is None
     other = bench_run.effective_args("vlbirl_td3.py", [*learned[:2], "--seed", "3", *learned[4:]])
     assert bench_run.find_summary(str(tmp_path / "runs"), *other) is None
 
