@@ -96,8 +96,7 @@ class Args:
     grad_penalty: float = 0.0
     """weight of DAC's gradient penalty on expert-learner interpolates (ours; 0 here, as the paper: 10 hurt LunarLander)"""
     absorbing_reward: Literal["average", "bounded", "floor", "learned"] = "average"
-    """R_phi's mean at s_abs: the mean of the batch's learner pairs (average; ours); held in [the batch's worst learner
-    pair, best expert pair] (bounded); that worst (floor); or learned"""
+    """R_phi(s_abs): the batch's learner mean (average; ours), in [worst learner, best expert] (bounded), floor, learned"""
     paper_exact: bool = False
     """the paper as written: --termination paper --mean-coef 0 --grad-penalty 0 (overrides those flags)"""
     policy_reward: Literal["mean", "sample"] = "mean"

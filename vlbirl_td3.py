@@ -95,8 +95,7 @@ class Args:
     grad_penalty: float = 10.0
     """weight of DAC's gradient penalty E[(||grad C_theta|| - 1)^2] on expert-learner interpolates (ours; 0: paper)"""
     absorbing_reward: Literal["average", "bounded", "floor", "learned"] = "average"
-    """R_phi's mean at s_abs: the mean of the batch's learner pairs (average; ours); held in [the batch's worst learner
-    pair, best expert pair] (bounded); that worst (floor); or learned"""
+    """R_phi(s_abs): the batch's learner mean (average; ours), in [worst learner, best expert] (bounded), floor, learned"""
     expert_noise: bool = False
     """add the learner's exploration noise to the expert actions that C_theta sees (ours; off: the paper's)"""
     paper_exact: bool = False
