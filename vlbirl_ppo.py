@@ -895,7 +895,7 @@ if __name__ == "__main__":
     # on resume, TensorBoard drops what the stopped run logged after its resume.pt, and goes on from there
     writer = SummaryWriter(run_dir, purge_step=resume["global_step"] + 1 if resume else None)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
-    run_provenance = provenance()
+    run_provenance = resume["provenance"] if resume else provenance()  # the commit that started the run
 
     envs = make_env(args.env_id, args.num_envs, args.seed, absorbing)
 
@@ -948,7 +948,7 @@ if __name__ == "__main__":
 
     best_path, resume_path = os.path.join(run_dir, "best.pt"), os.path.join(run_dir, "resume.pt")
     best_return, best = -math.inf, checkpoint(0)
-    global_step, next_eval, wall_time_before, resumed_at = 0, args.eval_freq, 0.0, []
+    global_step, next_eval, wall_time_before, resumed_at, resumed_provenance = 0, args.eval_freq, 0.0, [], []
     if resume:  # --resume: everything resume.pt holds (see `resume_state` below) back in place
         for name, obj in resumable.items():
             obj.load_state_dict(resume[name])
@@ -956,6 +956,8 @@ if __name__ == "__main__":
         set_rng_state(resume["rng"], envs.action_space)
         global_step, next_eval, wall_time_before = resume["global_step"], resume["next_eval"], resume["wall_time_s"]
         resumed_at = [*resume["resumed_at"], global_step]
+        # and the commit that goes on from there (resume.pt files written before 2026-12-17 have no list)
+        resumed_provenance = [*resume.get("resumed_provenance", []), provenance()]
         if os.path.exists(best_path):  # the best so far, which may have been evaluated after resume.pt was written
             best = torch.load(best_path, map_location=device, weights_only=True)
             best_return = best["eval_return"]
@@ -967,7 +969,7 @@ if __name__ == "__main__":
         state = {name: obj.state_dict() for name, obj in resumable.items()}
         state.update(buffer=rb.state_dict(), rng=rng_state(envs.action_space), global_step=global_step, next_eval=next_eval)
         state.update(wall_time_s=time.time() - start_time, resumed_at=resumed_at, args=asdict(args))
-        return {**state, "provenance": run_provenance}
+        return {**state, "provenance": run_provenance, "resumed_provenance": resumed_provenance}
 
     obs = torch.as_tensor(envs.reset(seed=args.seed + global_step)[0], dtype=torch.float32, device=device)
     start_time = time.time() - wall_time_before
@@ -1133,6 +1135,7 @@ if __name__ == "__main__":
         "sps": sps,
         "wall_time_s": time.time() - start_time,
         "resumed_at": resumed_at,
+        "resumed_provenance": resumed_provenance,
         "provenance": run_provenance,
         "args": asdict(args),
     }

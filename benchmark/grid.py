@@ -3,8 +3,9 @@
 Each cell is one run of a VLB-IRL script or of benchmark/baselines.py, in its own folder
 `{out}/runs/{env}/{demos}/{method}/seed{n}/` (`{out}` is one folder per budget, benchmark/results/grid-{budget}),
 with its log (log.txt) and the run folder that writes summary.json. A cell with a summary.json of the cell's env
-steps is skipped, so an interrupted grid resumes where it stopped; a cell whose run failed or was stopped, or ran
-for other env steps (`--steps`), is run again in a new run folder beside the old one (nothing is deleted). The transfer
+steps is skipped, so an interrupted grid resumes where it stopped. A VLB-IRL cell whose run was stopped goes on from
+its resume.pt (the script's --resume); a baseline cell whose run failed or was stopped, and any cell that ran for other
+env steps (`--steps`), is run again in a new run folder beside the old one (nothing is deleted). The transfer
 methods train a fresh learner on the frozen reward of the same cell's vlbirl (best.pt) or airl (reward.pt) run.
 At the end it runs `python benchmark/aggregate.py --grid {out} --out {tables}` for the tables and plots.
 
@@ -118,6 +119,17 @@ def finished(cell: str, steps: int) -> str | None:
     return summaries[-1] if summaries else None
 
 
+def stopped(cell: str, steps: int) -> str | None:
+    """The newest run folder of a cell that stopped on its way to `steps` env steps (a resume.pt, no summary.json)."""
+    for path in sorted(glob.glob(os.path.join(cell, "*", "resume.pt")), key=os.path.getmtime, reverse=True):
+        run_dir = os.path.dirname(path)
+        if os.path.exists(os.path.join(run_dir, "summary.json")):
+            continue
+        if torch.load(path, map_location="cpu", mmap=True, weights_only=True)["args"]["total_timesteps"] == steps:
+            return run_dir
+    return None
+
+
 def demo_file(env_id: str, demos: str) -> str:
     return f"experts/{env_id}{'-noisy' if demos == 'noisy' else ''}.npz"
 
@@ -125,6 +137,8 @@ def demo_file(env_id: str, demos: str) -> str:
 def command(args: Args, env_id: str, demos: str, method: str, seed: int, steps: int) -> list[str] | None:
     """The cell's command line; None while the run it transfers a reward from has not finished."""
     cell = cell_dir(args.out, env_id, demos, method, seed)
+    if method in ("vlbirl", "vlbirl_paper", "vlbirl_transfer") and (run_dir := stopped(cell, steps)):
+        return [sys.executable, script_for(env_id), "--resume", run_dir]  # the run's own settings, from its resume.pt
     common = ["--env-id", env_id, "--expert-data", demo_file(env_id, demos), "--total-timesteps", str(steps)]
     common += ["--seed", str(seed), "--runs-dir", cell, "--exp-name", method, "--eval-freq", str(EVAL_FREQ[args.budget])]
     if demos.startswith("optimal-"):

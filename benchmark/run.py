@@ -6,9 +6,10 @@
 
 Each run writes its runs/ folder and summary.json (under --runs-dir). A run whose summary already exists there with
 the same effective arguments (the script's defaults with the given flags, as its summary.json records them) is read
-instead of run again: a stopped benchmark resumes, and a change of a default is never mistaken for the old one. A
-flag that is newer than a run counts there as at the setting that did what the run did (BEFORE_FLAG), or else at
-its default (a new flag's default is then the old behaviour).
+instead of run again, and a run of them that was stopped goes on from its resume.pt (--resume): a stopped benchmark
+resumes, and a change of a default is never mistaken for the old one. A flag that is newer than a run counts there
+as at the setting that did what the run did (BEFORE_FLAG), or else at its default (a new flag's default is then the
+old behaviour).
 """
 
 import glob
@@ -22,6 +23,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 import numpy as np
+import torch
 import tyro
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -65,14 +67,29 @@ def as_json(args) -> dict:
     return {k: v for k, v in json.loads(json.dumps(asdict(args))).items() if k not in IGNORED}
 
 
+def same_run(ran: dict, wanted: dict, defaults: dict) -> bool:
+    """Whether a run's recorded Args are the wanted ones."""
+    ran = {k: v for k, v in ran.items() if k not in IGNORED}
+    ran |= {k: BEFORE_FLAG.get(k, defaults[k]) for k in wanted.keys() - ran.keys()}  # flags newer than the run
+    return ran == wanted
+
+
 def find_summary(runs_dir: str, wanted: dict, defaults: dict) -> dict | None:
     for path in sorted(glob.glob(os.path.join(ROOT, runs_dir, "*", "summary.json"))):
         with open(path) as f:
             s = json.load(f)
-        ran = {k: v for k, v in s["args"].items() if k not in IGNORED}
-        ran |= {k: BEFORE_FLAG.get(k, defaults[k]) for k in wanted.keys() - ran.keys()}  # flags newer than the run
-        if ran == wanted:
+        if same_run(s["args"], wanted, defaults):
             return {**s, "run_dir": os.path.dirname(path)}
+    return None
+
+
+def find_stopped(runs_dir: str, wanted: dict, defaults: dict) -> str | None:
+    """The newest run folder of these Args that stopped before its end (a resume.pt, no summary.json)."""
+    for path in sorted(glob.glob(os.path.join(ROOT, runs_dir, "*", "resume.pt")), key=os.path.getmtime, reverse=True):
+        if os.path.exists(os.path.join(os.path.dirname(path), "summary.json")):
+            continue
+        if same_run(torch.load(path, map_location="cpu", mmap=True, weights_only=True)["args"], wanted, defaults):
+            return os.path.dirname(path)
     return None
 
 
@@ -96,9 +113,12 @@ if __name__ == "__main__":
             for seed in args.seeds:
                 flags = ["--env-id", env_id, "--expert-data", demos, "--seed", str(seed), "--total-timesteps", str(steps)]
                 flags += args.extra.split()
-                summary = find_summary(args.runs_dir, *effective_args(args.script, flags))
+                wanted = effective_args(args.script, flags)
+                summary = find_summary(args.runs_dir, *wanted)
                 if summary is None:
                     cmd = [sys.executable, args.script, *flags, "--exp-name", f"bench_{kind}", "--runs-dir", args.runs_dir]
+                    if stopped := find_stopped(args.runs_dir, *wanted):
+                        cmd = [sys.executable, args.script, "--resume", stopped]  # goes on with the run's own settings
                     print("$", " ".join(cmd), flush=True)
                     start = time.time()
                     env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}

@@ -5,6 +5,7 @@ import importlib.util
 import json
 import os
 import sys
+import time
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -156,6 +157,18 @@ def test_run_reads_a_resumed_run_as_the_run_it_finished(tmp_path):
     assert bench_run.find_summary(str(tmp_path / "runs"), wanted, defaults)["run_dir"].endswith("a")
 
 
+def test_run_goes_on_with_a_stopped_run_of_the_same_flags(tmp_path):
+    wanted, defaults = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
+    for name, args, finished in (("same", wanted, False), ("seed3", {**wanted, "seed": 3}, False), ("done", wanted, True)):
+        os.makedirs(tmp_path / "runs" / name)
+        torch.save({"args": {**args, "runs_dir": "elsewhere"}}, tmp_path / "runs" / name / "resume.pt")
+        if finished:
+            (tmp_path / "runs" / name / "summary.json").write_text("{}")
+    assert bench_run.find_stopped(str(tmp_path / "runs"), wanted, defaults).endswith("same")
+    os.remove(tmp_path / "runs" / "same" / "resume.pt")
+    assert bench_run.find_stopped(str(tmp_path / "runs"), wanted, defaults) is None
+
+
 # ----- benchmark/grid.py -----
 
 
@@ -178,6 +191,23 @@ def test_grid_skips_finished_cells_and_chains_transfers(tmp_path):
         assert proc.stdout.splitlines()[0] == f"{12 if steps == 500 else 11} runs to go in {out}", name
     # one of the cell's steps: the cell is skipped, and its transfer cell takes that run's best.pt
     assert f"--reward-checkpoint {os.path.join(cell, 'run_b', 'best.pt')}" in proc.stdout
+
+
+def test_grid_resumes_a_stopped_vlbirl_cell_and_reruns_a_stopped_baseline(tmp_path):
+    out = str(tmp_path / "grid")
+    flags = ("--envs", TINY_ENV, "--demos", "optimal", "--seeds", "1", "--steps", "1000", "--out", out, "--dry-run")
+    for method, name, steps in (("vlbirl", "old", 1000), ("vlbirl", "other_budget", 500), ("gail", "stopped", 1000)):
+        run_dir = os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", method, 1), name)
+        os.makedirs(run_dir)
+        torch.save({"args": {"total_timesteps": steps}, "global_step": 100}, os.path.join(run_dir, "resume.pt"))
+        time.sleep(0.01)  # the newest folder is the one resumed
+    proc = run_script("benchmark/grid.py", *flags, "--methods", "vlbirl", "gail")
+    cell = grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1)
+    assert proc.stdout.splitlines()[0] == f"2 runs to go in {out}"
+    # the vlbirl cell goes on from the stopped run of its own budget, with that run's own settings
+    assert f"vlbirl_td3.py --resume {os.path.join(cell, 'old')}\n" in proc.stdout
+    # a baseline cannot resume: its cell runs again, in a new folder
+    assert "benchmark/baselines.py --method gail" in proc.stdout and "--resume" not in proc.stdout.split("gail")[1]
 
 
 def test_grid_medium_stages_name_their_cells():

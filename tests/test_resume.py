@@ -71,15 +71,21 @@ def test_a_killed_run_resumes_from_its_last_checkpoint_and_finishes(script, demo
     assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
     run_dir = the_run(runs)
     assert not os.path.exists(os.path.join(run_dir, "summary.json"))
-    saved_step = load(os.path.join(run_dir, "resume.pt"))["global_step"]
+    saved = load(os.path.join(run_dir, "resume.pt"))
+    saved_step = saved["global_step"]
     assert 0 < saved_step < 6 * ITERATION[script]
+    # as if another commit had started the run: the summary names it, and the commit that resumed it beside it
+    started = {**saved["provenance"], "git_commit": "0" * 40}
+    torch.save({**saved, "provenance": started}, os.path.join(run_dir, "resume.pt"))
 
     out = run_script(script, "--resume", run_dir, cwd=str(tmp_path)).stdout
     assert f"resumed {run_dir} at step {saved_step}" in out
     with open(os.path.join(run_dir, "summary.json")) as f:
         summary = json.load(f)
     assert summary["total_timesteps"] == 6 * ITERATION[script] and summary["resumed_at"] == [saved_step]
-    assert summary["provenance"]["git_commit"] and "torch" in summary["provenance"]
+    assert summary["provenance"] == started
+    (resumed_by,) = summary["resumed_provenance"]
+    assert len(resumed_by["git_commit"]) == 40 and resumed_by["git_commit"] != started["git_commit"]
     # one TensorBoard history: each evaluation step once, in order, up to the end (none lost, none twice)
     steps = [step for step, _ in scalars(run_dir, steps=True)["eval/return_mean"]]
     assert steps == sorted(set(steps)) and steps[-1] == 6 * ITERATION[script]
