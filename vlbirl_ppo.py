@@ -480,13 +480,12 @@ def irl_update(
     if reward_net.absorbing and args.absorbing_reward != "learned":  # R_phi(s_abs) set from the real pairs' rewards
         with torch.no_grad():
             # over pairs not at s_abs; masked, not indexed, so that no update waits on the device
-            real = l_obs[:, -1] == 0
-            worst = torch.where(real, mu[n_e:], math.inf).amin()
-            best = torch.where(e_obs[:, -1] == 0, mu[:n_e], -math.inf).amax()
-            mu_abs = reward_net.out_absorbing[0]
+            real, mu_abs = l_obs[:, -1] == 0, reward_net.out_absorbing[0]
             if args.absorbing_reward == "average":  # an end is worth the learner's average step, for ever
                 mu_abs.copy_((mu[n_e:] * real).sum() / real.sum().clamp(min=1))
-            else:
+            else:  # floor: the learner's worst step; bounded: between that and the expert's best
+                worst = torch.where(real, mu[n_e:], math.inf).amin()
+                best = torch.where(e_obs[:, -1] == 0, mu[:n_e], -math.inf).amax()
                 mu_abs.copy_(worst if args.absorbing_reward == "floor" else mu_abs.clamp(worst, best.clamp(min=worst)))
     return {
         "losses/classifier_loss": c_loss.detach(),
