@@ -151,7 +151,8 @@ def test_a_resumed_run_goes_on_exactly_as_one_that_never_stopped(script, tmp_pat
     run_script(script, "--resume", stopped, "--total-timesteps", str(3 * iteration), cwd=str(tmp_path), env=TOY_ENV)
     a, b = (torch.load(os.path.join(d, "resume.pt"), weights_only=True) for d in (whole, stopped))
     assert b["resumed_at"] == [2 * iteration]
-    for key in a.keys() - {"wall_time_s", "resumed_at", "args", "provenance"}:  # networks, optimizers, B, RNG, counters
+    kept_apart = {"wall_time_s", "resumed_at", "resumed_provenance", "args", "provenance"}  # what a sitting adds
+    for key in a.keys() - kept_apart:  # networks, optimizers, B, RNG
         assert_same(a[key], b[key], key)
     assert {k: v for k, v in a["args"].items() if k not in ("runs_dir", "resume")} == {
         k: v for k, v in b["args"].items() if k not in ("runs_dir", "resume")
