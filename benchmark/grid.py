@@ -120,13 +120,17 @@ def finished(cell: str, steps: int) -> str | None:
 
 
 def stopped(cell: str, steps: int) -> str | None:
-    """The newest run folder of a cell that stopped on its way to `steps` env steps (a resume.pt, no summary.json)."""
+    """The newest run folder of a cell that stopped on its way to `steps` env steps: a resume.pt of them, and no
+    summary.json of them (a run taken on from a shorter budget with --resume still holds the shorter one's)."""
     for path in sorted(glob.glob(os.path.join(cell, "*", "resume.pt")), key=os.path.getmtime, reverse=True):
-        run_dir = os.path.dirname(path)
-        if os.path.exists(os.path.join(run_dir, "summary.json")):
+        run_dir, summary = os.path.dirname(path), os.path.join(os.path.dirname(path), "summary.json")
+        if torch.load(path, map_location="cpu", mmap=True, weights_only=True)["args"]["total_timesteps"] != steps:
             continue
-        if torch.load(path, map_location="cpu", mmap=True, weights_only=True)["args"]["total_timesteps"] == steps:
-            return run_dir
+        if os.path.exists(summary):
+            with open(summary) as f:
+                if json.load(f)["args"]["total_timesteps"] == steps:
+                    continue
+        return run_dir
     return None
 
 

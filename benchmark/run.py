@@ -84,12 +84,17 @@ def find_summary(runs_dir: str, wanted: dict, defaults: dict) -> dict | None:
 
 
 def find_stopped(runs_dir: str, wanted: dict, defaults: dict) -> str | None:
-    """The newest run folder of these Args that stopped before its end (a resume.pt, no summary.json)."""
+    """The newest run folder of these Args that stopped before its end: a resume.pt of them, and no summary.json of
+    them (a run taken on from a shorter budget with --resume still holds the shorter one's)."""
     for path in sorted(glob.glob(os.path.join(ROOT, runs_dir, "*", "resume.pt")), key=os.path.getmtime, reverse=True):
-        if os.path.exists(os.path.join(os.path.dirname(path), "summary.json")):
+        summary = os.path.join(os.path.dirname(path), "summary.json")
+        if not same_run(torch.load(path, map_location="cpu", mmap=True, weights_only=True)["args"], wanted, defaults):
             continue
-        if same_run(torch.load(path, map_location="cpu", mmap=True, weights_only=True)["args"], wanted, defaults):
-            return os.path.dirname(path)
+        if os.path.exists(summary):
+            with open(summary) as f:
+                if same_run(json.load(f)["args"], wanted, defaults):
+                    continue
+        return os.path.dirname(path)
     return None
 
 

@@ -159,14 +159,19 @@ def test_run_reads_a_resumed_run_as_the_run_it_finished(tmp_path):
 
 def test_run_goes_on_with_a_stopped_run_of_the_same_flags(tmp_path):
     wanted, defaults = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
-    for name, args, finished in (("same", wanted, False), ("seed3", {**wanted, "seed": 3}, False), ("done", wanted, True)):
+    shorter = {**wanted, "total_timesteps": wanted["total_timesteps"] // 2}
+    for name, args, summary in (("same", wanted, None), ("seed3", {**wanted, "seed": 3}, None), ("done", wanted, wanted)):
         os.makedirs(tmp_path / "runs" / name)
         torch.save({"args": {**args, "runs_dir": "elsewhere"}}, tmp_path / "runs" / name / "resume.pt")
-        if finished:
-            (tmp_path / "runs" / name / "summary.json").write_text("{}")
+        if summary:
+            (tmp_path / "runs" / name / "summary.json").write_text(json.dumps({"args": summary}))
+        time.sleep(0.01)  # the newest folder is the one taken on
     assert bench_run.find_stopped(str(tmp_path / "runs"), wanted, defaults).endswith("same")
     os.remove(tmp_path / "runs" / "same" / "resume.pt")
     assert bench_run.find_stopped(str(tmp_path / "runs"), wanted, defaults) is None
+    # a run taken on from a shorter budget (--resume --total-timesteps) and stopped again: its summary is the shorter one's
+    (tmp_path / "runs" / "done" / "summary.json").write_text(json.dumps({"args": shorter}))
+    assert bench_run.find_stopped(str(tmp_path / "runs"), wanted, defaults).endswith("done")
 
 
 # ----- benchmark/grid.py -----
@@ -196,15 +201,23 @@ def test_grid_skips_finished_cells_and_chains_transfers(tmp_path):
 def test_grid_resumes_a_stopped_vlbirl_cell_and_reruns_a_stopped_baseline(tmp_path):
     out = str(tmp_path / "grid")
     flags = ("--envs", TINY_ENV, "--demos", "optimal", "--seeds", "1", "--steps", "1000", "--out", out, "--dry-run")
-    for method, name, steps in (("vlbirl", "old", 1000), ("vlbirl", "other_budget", 500), ("gail", "stopped", 1000)):
+    runs = (("vlbirl", "old", 1000, None), ("vlbirl", "other_budget", 500, None), ("vlbirl", "extended", 1000, 500))
+    for method, name, steps, finished_at in (*runs, ("gail", "stopped", 1000, None)):
         run_dir = os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", method, 1), name)
         os.makedirs(run_dir)
         torch.save({"args": {"total_timesteps": steps}, "global_step": 100}, os.path.join(run_dir, "resume.pt"))
+        if finished_at:  # a summary of a shorter budget: taken on from it with --resume, then stopped
+            with open(os.path.join(run_dir, "summary.json"), "w") as f:
+                json.dump({"args": {"total_timesteps": finished_at}}, f)
         time.sleep(0.01)  # the newest folder is the one resumed
     proc = run_script("benchmark/grid.py", *flags, "--methods", "vlbirl", "gail")
     cell = grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1)
     assert proc.stdout.splitlines()[0] == f"2 runs to go in {out}"
-    # the vlbirl cell goes on from the stopped run of its own budget, with that run's own settings
+    # the vlbirl cell goes on from the newest stopped run of its own budget, with that run's own settings, here one
+    # taken on from 500 steps; without it, from the older one
+    assert f"vlbirl_td3.py --resume {os.path.join(cell, 'extended')}\n" in proc.stdout
+    os.remove(os.path.join(cell, "extended", "resume.pt"))
+    proc = run_script("benchmark/grid.py", *flags, "--methods", "vlbirl", "gail")
     assert f"vlbirl_td3.py --resume {os.path.join(cell, 'old')}\n" in proc.stdout
     # a baseline cannot resume: its cell runs again, in a new folder
     assert "benchmark/baselines.py --method gail" in proc.stdout and "--resume" not in proc.stdout.split("gail")[1]
