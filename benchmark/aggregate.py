@@ -101,6 +101,8 @@ def fmt(values: list[float], digits: int) -> str:
     values = [v for v in values if v is not None and not math.isnan(v)]
     if not values:
         return "-"
+    if len(values) == 1:  # one run has no spread over seeds to show
+        return f"{values[0]:.{digits}f}"
     return f"{np.mean(values):.{digits}f} +- {np.std(values):.{digits}f}"
 
 
@@ -268,7 +270,8 @@ if __name__ == "__main__":
     doc += ["summary.json files; nothing here is typed by hand. Grid invocations:", "", grid_record(args.grid), ""]
     total = sum(r["wall_time_s"] for r in runs)
     doc += [f"{len(runs)} runs, {total / 3600:.2f} h of run time in all. Each number: mean +- std over seeds of the"]
-    doc += ["best checkpoint's true return over its final evaluation (a run count in parentheses where it is not 3)."]
+    doc += ["best checkpoint's true return over its final evaluation (a run count in parentheses where it is not 3;"]
+    doc += ["one run shows its value alone)."]
     doc += [f"**Bold**: the best method; †: not different from it by Welch's t-test at p < {ALPHA}.", ""]
     for demos in DEMOS:
         rs = [r for r in runs if r["demos"] == demos]
