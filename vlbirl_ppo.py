@@ -838,6 +838,8 @@ def resumed_args(cli: Args) -> tuple[Args, dict]:
         fail(f"--resume continues a run with its own settings; {flags} cannot change (only {allowed} can)")
     if args.total_timesteps < state["global_step"]:
         fail(f"--total-timesteps {args.total_timesteps} is below the {state['global_step']} steps that {cli.resume} has done")
+    if os.path.exists(os.path.join(cli.resume, "summary.json")) and args.total_timesteps == state["global_step"]:
+        fail(f"{cli.resume} has finished its {state['global_step']} steps; give --total-timesteps above them to take it on")
     return args, state
 
 
@@ -957,6 +959,11 @@ if __name__ == "__main__":
         resumed_at = [*resume["resumed_at"], global_step]
         # and the commit that goes on from there (resume.pt files written before 2026-12-17 have no list)
         resumed_provenance = [*resume.get("resumed_provenance", []), provenance()]
+        for name in ("summary.json", "final.pt"):  # a finished run taken on: its first end is kept, not overwritten
+            stem, ext = os.path.splitext(os.path.join(run_dir, name))
+            if os.path.exists(stem + ext):
+                os.replace(stem + ext, f"{stem}_{global_step}{ext}")
+                print(f"kept the {global_step}-step run's {name} as {stem}_{global_step}{ext}", flush=True)
         if os.path.exists(best_path):  # the best so far, which may have been evaluated after resume.pt was written
             best = torch.load(best_path, map_location=device, weights_only=True)
             best_return = best["eval_return"]

@@ -100,7 +100,11 @@ def test_resume_goes_on_with_exactly_what_was_saved(script, demos, tmp_path):
     saved = load(os.path.join(run_dir, "resume.pt"))
     assert saved["global_step"] == 2 * ITERATION[script]
 
-    # resumed at its own budget: nothing to train, and final.pt holds the networks and optimizers it resumed with
+    # a finished run is not run again: its summary.json says it ended
+    assert "has finished its" in error_line(script, "--resume", run_dir)
+    # killed in its final evaluation (resume.pt at the end, no summary.json): resumed, nothing to train, and
+    # final.pt holds the networks and optimizers it resumed with
+    os.remove(os.path.join(run_dir, "summary.json"))
     run_script(script, "--resume", run_dir, "--save-model", cwd=str(tmp_path))
     final = load(os.path.join(run_dir, "final.pt"))
     nets = [k for k in saved if k.endswith("optimizer") or k in ("actor", "qf", "actor_target", "qf_target", "agent")]
@@ -112,6 +116,11 @@ def test_resume_goes_on_with_exactly_what_was_saved(script, demos, tmp_path):
     run_script(script, "--resume", run_dir, "--total-timesteps", str(3 * ITERATION[script]), cwd=str(tmp_path))
     after = load(os.path.join(run_dir, "resume.pt"))
     assert after["global_step"] == 3 * ITERATION[script] and after["resumed_at"] == [2 * ITERATION[script]]
+    # the shorter run's end is kept beside the longer one's, not overwritten
+    assert_same(final, load(os.path.join(run_dir, f"final_{2 * ITERATION[script]}.pt")), "final.pt")
+    for name, steps in ((f"summary_{2 * ITERATION[script]}.json", 2), ("summary.json", 3)):
+        with open(os.path.join(run_dir, name)) as f:
+            assert json.load(f)["total_timesteps"] == steps * ITERATION[script], name
     n = len(saved["buffer"]["obs"])
     loops = int((after["buffer"]["obs"][n:, -1] == 1).sum())  # one self-loop row at s_abs after each fall
     assert len(after["buffer"]["obs"]) == n + ITERATION[script] + loops
