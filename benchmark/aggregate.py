@@ -29,11 +29,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
+from matplotlib.ticker import FuncFormatter  # noqa: E402
 from scipy.stats import ttest_ind  # noqa: E402
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
 
 METHODS = ("vlbirl", "vlbirl_paper", "gail", "airl", "bc")
 TRANSFER = ("vlbirl_transfer", "airl_transfer")
+COLORS = {m: f"C{i}" for i, m in enumerate((*METHODS, *TRANSFER))}  # a method keeps its colour in every panel
 LABELS = {
     "vlbirl": "VLB-IRL",
     "vlbirl_paper": "VLB-IRL --paper-exact",
@@ -221,15 +223,16 @@ def plot(runs: list[dict], envs: list[str], demos: str, tag: str, ylabel: str, p
             n = min(len(c[0]) for c in curves)
             steps, values = curves[0][0][:n], np.stack([c[1][:n] for c in curves])
             mean, std = values.mean(0), values.std(0)
-            ax.plot(steps, mean, marker="o", markersize=2.5, label=f"{LABELS[m]} ({len(curves)})")
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+            ax.plot(steps, mean, marker="o", markersize=2.5, color=COLORS[m], label=f"{LABELS[m]} ({len(curves)})")
+            ax.fill_between(steps, mean - std, mean + std, color=COLORS[m], alpha=0.2)
         expert = [r["expert_return_mean"] for r in runs if r["env_id"] == env]
         if expert and tag == "eval/return_mean":
             ax.axhline(expert[0], color="k", linestyle="--", linewidth=1, label="expert")
         ax.set_title(f"{env}, {demos} demonstrations")
         ax.set_xlabel("env steps")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
         ax.set_ylabel(ylabel)
-    axes[0][-1].legend(fontsize=7)
+        ax.legend(fontsize=7)  # in each panel: the methods and run counts differ between envs
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

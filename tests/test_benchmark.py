@@ -324,6 +324,22 @@ def test_aggregate_shows_the_papers_figures_and_the_steps_to_reach_the_expert(tm
     assert "## Optimal, first 1 demonstrations" in text  # the few-demonstration cells get their own tables
 
 
+def test_aggregate_plots_a_method_in_one_colour_in_every_panel(tmp_path, monkeypatch):
+    gdir = str(tmp_path / "grid")
+    fake_run(gdir, "Hopper-v4", "optimal", "vlbirl", 1, 90.0, [45.0, 90.0])
+    fake_run(gdir, "Hopper-v4", "optimal", "gail", 1, 80.0, [40.0, 80.0])
+    fake_run(gdir, "Ant-v4", "optimal", "gail", 1, 70.0, [35.0, 70.0])  # no VLB-IRL run here
+    figures = []
+    monkeypatch.setattr(aggregate.plt, "close", figures.append)
+    aggregate.plot(
+        aggregate.load_runs(gdir), ["Hopper-v4", "Ant-v4"], "optimal", "eval/return_mean", "return", str(tmp_path / "c.png")
+    )
+    (fig,) = figures
+    colours = [{line.get_label(): line.get_color() for line in ax.get_lines()} for ax in fig.axes]
+    assert colours[0]["GAIL (1)"] == colours[1]["GAIL (1)"] != colours[0]["VLB-IRL (1)"]
+    assert all(ax.get_legend() is not None for ax in fig.axes)
+
+
 def test_welch_p():
     assert aggregate.welch_p([1.0, 2.0, 3.0], [1.0, 2.0, 3.0]) == pytest.approx(1.0)
     assert aggregate.welch_p([1.0, 1.1, 0.9], [9.0, 9.1, 8.9]) < 1e-4
