@@ -838,8 +838,8 @@ def resumed_args(cli: Args) -> tuple[Args, dict]:
         fail(f"--resume continues a run with its own settings; {flags} cannot change (only {allowed} can)")
     if args.total_timesteps < state["global_step"]:
         fail(f"--total-timesteps {args.total_timesteps} is below the {state['global_step']} steps that {cli.resume} has done")
-    if os.path.exists(os.path.join(cli.resume, "summary.json")) and args.total_timesteps == state["global_step"]:
-        fail(f"{cli.resume} has finished its {state['global_step']} steps; give --total-timesteps above them to take it on")
+    if os.path.exists(os.path.join(cli.resume, "summary.json")) and args.total_timesteps <= saved.total_timesteps:
+        fail(f"{cli.resume} has finished its --total-timesteps {saved.total_timesteps}; give a larger one to take it on")
     return args, state
 
 

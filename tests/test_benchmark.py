@@ -299,7 +299,7 @@ def test_aggregate_marks_the_best_and_the_methods_welch_cannot_tell_apart(tmp_pa
     assert f"**{best:.1f} +- {np.std(returns['gail']):.1f}**" in rows["GAIL"]
     assert rows["VLB-IRL"].rstrip(" |").endswith("†")  # p ~ 0.7: not told apart from GAIL
     assert "†" not in rows["AIRL"] and "†" not in rows["BC"]  # far below: different at p < 0.01
-    assert "| random | 0.0 |" in text  # one value: no spread shown and "| expert | 100.0 +- 0.0 |" in text
+    assert "| random | 0.0 |" in text and "| expert | 100.0 +- 0.0 |" in text  # one random value: no spread shown
     assert "## Noisy demonstrations" not in text  # no noisy runs, no noisy table
     with open(os.path.join(out, "runs.csv")) as f:
         assert len(f.read().splitlines()) == 13
