@@ -22,10 +22,13 @@ import multiprocessing
 import os
 import platform
 import random
+import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from typing import Annotated, Literal
 
@@ -284,7 +287,10 @@ class SubprocessEnv:
 
 
 def env_worker(conn, env_id: str, seed: int):
-    """The loop of SubprocessEnv's process: make the env, then reset, step or close it on request."""
+    """The loop of SubprocessEnv's process: make the env, then reset, step or close it on request. A Ctrl-C is the
+    learner's to handle, and a learner that has gone (a closed pipe) ends this process without a word."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    warnings.filterwarnings("ignore", message=".*is out of date.*")  # gymnasium's v4 warning: the learner's showed it
     try:
         env = make_env(env_id, seed)
         conn.send(("ok", (env.observation_space, env.action_space)))
@@ -292,6 +298,8 @@ def env_worker(conn, env_id: str, seed: int):
             command, arg = request
             conn.send(("ok", env.reset(**arg) if command == "reset" else env.step(arg)))
         env.close()
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        return
     except SystemExit as e:  # make_base_env's one-line errors
         conn.send(("error", str(e)))
     except Exception as e:
@@ -1100,7 +1108,20 @@ if __name__ == "__main__":
         writer = SummaryWriter(run_dir)
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
         train_start = time.time()
-        checkpoint_path = TRAINERS[args.algo](args, run_dir, writer, device)
+        try:
+            checkpoint_path = TRAINERS[args.algo](args, run_dir, writer, device)
+        except KeyboardInterrupt:  # Ctrl-C: one line that says how to go on, not a traceback
+            resume_path = os.path.join(run_dir, "resume.pt")
+            if os.path.exists(resume_path):
+                saved_step = torch.load(resume_path, mmap=True, weights_only=True)["global_step"]
+                command = shlex.join([sys.argv[0], *sys.argv[1:], *([] if args.resume else ["--resume", run_dir])])
+                print(f"\nstopped; `python {command}` goes on from step {saved_step}", file=sys.stderr)
+            else:
+                print(
+                    f"\nstopped before the first resume.pt (every {args.checkpoint_freq} steps): nothing to resume",
+                    file=sys.stderr,
+                )
+            sys.exit(130)
         writer.close()
         print(f"training took {(time.time() - train_start) / 60:.1f} min; best checkpoint {checkpoint_path}", flush=True)
 

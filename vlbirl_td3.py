@@ -24,10 +24,12 @@ import math
 import os
 import platform
 import random
+import signal
 import subprocess
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Annotated, Literal
 
@@ -785,6 +787,19 @@ def fail(message: str):
     sys.exit(2)
 
 
+def exit_quietly_on_ctrl_c(stopped: Callable[[], str]):
+    """Ctrl-C prints one line, stopped(), and exits with status 130, instead of a traceback. Left alone where SIGINT
+    is ignored (a job a shell started in the background, which a Ctrl-C at the terminal is not meant to stop)."""
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        return
+
+    def stop(signum, frame):
+        print(f"\n{stopped()}", file=sys.stderr, flush=True)
+        raise SystemExit(130)
+
+    signal.signal(signal.SIGINT, stop)
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Provenance and --resume
 # ---------------------------------------------------------------------------------------------------------------
@@ -993,6 +1008,15 @@ if __name__ == "__main__":
             best_return = best["eval_return"]
         print(f"resumed {run_dir} at step {global_step} of {args.total_timesteps}", flush=True)
     next_checkpoint = global_step + args.checkpoint_freq
+    saved_step = global_step if resume else None  # the step of the newest resume.pt
+
+    def stopped() -> str:
+        """What Ctrl-C prints: where the run stopped and how it goes on."""
+        if saved_step is None:
+            return f"stopped at step {global_step}, before its first resume.pt (at step {next_checkpoint}): nothing to resume"
+        return f"stopped at step {global_step}; `python {sys.argv[0]} --resume {run_dir}` goes on from step {saved_step}"
+
+    exit_quietly_on_ctrl_c(stopped)
 
     def resume_state() -> dict:
         """All that --resume needs, except the env's mid-episode state: a resumed run starts a new episode."""
@@ -1115,6 +1139,7 @@ if __name__ == "__main__":
         if global_step >= next_checkpoint or global_step >= args.total_timesteps:
             next_checkpoint = global_step + args.checkpoint_freq
             save_atomic(resume_state(), resume_path)
+            saved_step = global_step
     sps = global_step / (time.time() - start_time)
     if args.save_model:
         final = {**checkpoint(global_step), **{name: opt.state_dict() for name, opt in optimizers.items()}}

@@ -1,8 +1,11 @@
 """Shared fixtures: a tiny expert and its demonstrations, made once per test session by collect_experts.py itself."""
 
+import glob
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -34,6 +37,25 @@ def error_line(script: str, *args: str) -> str:
     lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
     assert len(lines) == 1, proc.stderr
     return lines[0]
+
+
+def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str) -> subprocess.Popen:
+    """The script started in a session of its own, as from a terminal (SIGINT at its default, even where the tests
+    run in a background job that ignores it), returned once a run folder under `runs` holds a resume.pt."""
+    proc = subprocess.Popen(
+        [sys.executable, os.path.join(ROOT, script), *args],
+        cwd=cwd,
+        env={**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.time() + 120
+    while not glob.glob(os.path.join(runs, "*", "resume.pt")) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    return proc
 
 
 DISCRETE_ENV = "LunarLander-v3"

@@ -3,15 +3,13 @@
 import glob
 import json
 import os
+import re
 import shutil
 import signal
-import subprocess
-import sys
-import time
 
 import pytest
 import torch
-from conftest import ROOT, assert_same, error_line, run_script, scalars
+from conftest import assert_same, error_line, run_script, scalars, start_until_checkpoint
 
 # One iteration is ITERATION env steps in each script; a checkpoint after each.
 ITERATION = {"vlbirl_td3.py": 500, "vlbirl_sac_assistive.py": 500, "vlbirl_ppo.py": 512}
@@ -55,17 +53,7 @@ def load(path: str) -> dict:
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_a_killed_run_resumes_from_its_last_checkpoint_and_finishes(script, demos, tmp_path):
     runs = str(tmp_path / "runs")
-    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}
-    proc = subprocess.Popen(
-        [sys.executable, os.path.join(ROOT, script), *command(script, demos, runs, 6)],
-        cwd=str(tmp_path),
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.time() + 120
-    while not glob.glob(os.path.join(runs, "*", "resume.pt")) and proc.poll() is None and time.time() < deadline:
-        time.sleep(0.02)
+    proc = start_until_checkpoint(script, *command(script, demos, runs, 6), runs=runs, cwd=str(tmp_path))
     proc.send_signal(signal.SIGKILL)  # no chance to clean up: what is on disk is all there is
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
@@ -90,6 +78,21 @@ def test_a_killed_run_resumes_from_its_last_checkpoint_and_finishes(script, demo
     steps = [step for step, _ in scalars(run_dir, steps=True)["eval/return_mean"]]
     assert steps == sorted(set(steps)) and steps[-1] == 6 * ITERATION[script]
     assert saved_step in steps and saved_step + ITERATION[script] in steps
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_ctrl_c_stops_a_run_with_one_line_that_says_how_to_go_on(script, demos, tmp_path):
+    runs = str(tmp_path / "runs")
+    proc = start_until_checkpoint(script, *command(script, demos, runs, 40), runs=runs, cwd=str(tmp_path))
+    os.killpg(proc.pid, signal.SIGINT)  # what a Ctrl-C at the terminal sends: to the whole process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    run_dir = the_run(runs)
+    saved_step = load(os.path.join(run_dir, "resume.pt"))["global_step"]
+    last = err.strip().splitlines()[-1]
+    assert re.fullmatch(rf"stopped at step \d+; `python \S*{script} --resume {run_dir}` goes on from step {saved_step}", last)
+    assert not os.path.exists(os.path.join(run_dir, "summary.json"))
 
 
 @pytest.mark.parametrize("script", SCRIPTS)

@@ -5,7 +5,11 @@ import glob
 import json
 import math
 import os
+import re
+import signal
+import subprocess
 import sys
+import time
 import types
 from types import SimpleNamespace
 
@@ -13,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import CONTINUOUS_ARM_ENV, assert_same, error_line, run_script, scalars
+from conftest import CONTINUOUS_ARM_ENV, assert_same, error_line, run_script, scalars, start_until_checkpoint
 
 import collect_experts
 import vlbirl_sac_assistive as v
@@ -371,6 +375,32 @@ def test_collect_async_env_trains_exactly_as_the_env_in_process(algo, tmp_path):
         del state["wall_time_s"], state["versions"], state["args"]  # where and how it ran
     assert_same(*states)
     assert len(states[0]["buffer"]["obs"]) == 300
+
+
+def test_ctrl_c_stops_a_collect_with_async_env_in_one_line_and_takes_the_env_process_along(tmp_path):
+    runs = str(tmp_path / "runs")
+    proc = start_until_checkpoint(
+        "collect_experts.py",
+        *("--env-id", CONTINUOUS_ARM_ENV, "--algo", "sac", "--async-env", "--total-timesteps", "100000"),
+        *("--learning-starts", "100", "--checkpoint-freq", "200", "--hidden-sizes", "16", "--runs-dir", runs),
+        *("--output", str(tmp_path / "x.npz")),
+        runs=runs,
+        cwd=str(tmp_path),
+    )
+    os.killpg(proc.pid, signal.SIGINT)  # a Ctrl-C at the terminal: the learner's process and the env's
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err  # from neither process
+    (run_dir,) = glob.glob(os.path.join(runs, "*"))
+    saved_step = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"]
+    assert re.fullmatch(
+        rf"stopped; `python \S*collect_experts.py .* --resume {run_dir}` goes on from step {saved_step}",
+        err.strip().splitlines()[-1],
+    )
+    deadline = time.time() + 10  # the env's process, and multiprocessing's helper, go with the learner's
+    while time.time() < deadline and subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True).returncode == 0:
+        time.sleep(0.1)
+    assert subprocess.run(["pgrep", "-a", "-g", str(proc.pid)], capture_output=True, text=True).stdout == ""
 
 
 def test_async_env_steps_as_the_env_does_and_passes_on_its_failure():
