@@ -290,7 +290,7 @@ def env_worker(conn, env_id: str, seed: int):
     """The loop of SubprocessEnv's process: make the env, then reset, step or close it on request. A Ctrl-C is the
     learner's to handle, and a learner that has gone (a closed pipe) ends this process without a word."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    warnings.filterwarnings("ignore", message=".*is out of date.*")  # gymnasium's v4 warning: the learner's showed it
+    warnings.filterwarnings("ignore", message=".*is out of date.*")  # as in the learner's process (a spawned one starts anew)
     try:
         env = make_env(env_id, seed)
         conn.send(("ok", (env.observation_space, env.action_space)))
@@ -1072,6 +1072,8 @@ def check_env(args: Args):
     except gym.error.Error as e:
         sys.exit(f"error: cannot make --env-id {args.env_id}: {e}")
     continuous = isinstance(env.action_space, gym.spaces.Box)
+    if args.env_id.endswith("-v4") and "mujoco" in str(getattr(env.spec, "entry_point", "")):
+        print(f"note: {args.env_id}, not the newer -v5: gymnasium's v4 MuJoCo envs are the closest to the paper's v3")
     env.close()
     if args.algo in ("td3", "sac") and not continuous:
         sys.exit(f"error: --algo {args.algo} needs a continuous (Box) action space; {args.env_id} has discrete actions")
@@ -1084,6 +1086,7 @@ def refuse_to_overwrite(*paths: str):
 
 
 if __name__ == "__main__":
+    warnings.filterwarnings("ignore", message=".*is out of date.*")  # gymnasium's per-env-made v4 warning: see the note
     args = resolve_defaults(tyro.cli(Args))
     output = args.output or f"experts/{args.env_id}.npz"
     ckpt_out = os.path.splitext(output)[0] + ".pt"

@@ -403,6 +403,15 @@ def test_ctrl_c_stops_a_collect_with_async_env_in_one_line_and_takes_the_env_pro
     assert subprocess.run(["pgrep", "-a", "-g", str(proc.pid)], capture_output=True, text=True).stdout == ""
 
 
+def test_collect_says_once_why_v4_and_hides_gymnasiums_warning_in_both_processes(tmp_path):
+    flags = ("--env-id", CONTINUOUS_ARM_ENV, "--algo", "sac", "--async-env", "--total-timesteps", "300")
+    flags += ("--learning-starts", "150", "--eval-freq", "300", "--eval-episodes", "1", "--hidden-sizes", "16")
+    flags += ("--num-episodes", "1", "--runs-dir", str(tmp_path / "runs"), "--output", str(tmp_path / "x.npz"))
+    proc = run_script("collect_experts.py", *flags, cwd=str(tmp_path), env={"PYTHONWARNINGS": "default"})
+    assert proc.stdout.count(f"note: {CONTINUOUS_ARM_ENV}, not the newer -v5") == 1
+    assert "out of date" not in proc.stderr  # made four times here: to train, in the env's process, to evaluate, to record
+
+
 def test_async_env_steps_as_the_env_does_and_passes_on_its_failure():
     env, local = collect_experts.SubprocessEnv(CONTINUOUS_ARM_ENV, 3), collect_experts.make_env(CONTINUOUS_ARM_ENV, 3)
     try:
