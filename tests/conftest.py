@@ -39,9 +39,10 @@ def error_line(script: str, *args: str) -> str:
     return lines[0]
 
 
-def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str) -> subprocess.Popen:
+def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str, sigint=signal.SIG_DFL) -> subprocess.Popen:
     """The script started in a session of its own, as from a terminal (SIGINT at its default, even where the tests
-    run in a background job that ignores it), returned once a run folder under `runs` holds a resume.pt."""
+    run in a background job that ignores it; `sigint=signal.SIG_IGN`: as a shell's background job), returned once a
+    run folder under `runs` holds a resume.pt."""
     proc = subprocess.Popen(
         [sys.executable, os.path.join(ROOT, script), *args],
         cwd=cwd,
@@ -50,7 +51,7 @@ def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str) -> subp
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=lambda: signal.signal(signal.SIGINT, sigint),
     )
     deadline = time.time() + 120
     while not glob.glob(os.path.join(runs, "*", "resume.pt")) and proc.poll() is None and time.time() < deadline:

@@ -6,6 +6,7 @@ import os
 import re
 import shutil
 import signal
+import subprocess
 
 import pytest
 import torch
@@ -93,6 +94,21 @@ def test_ctrl_c_stops_a_run_with_one_line_that_says_how_to_go_on(script, demos, 
     last = err.strip().splitlines()[-1]
     assert re.fullmatch(rf"stopped at step \d+; `python \S*{script} --resume {run_dir}` goes on from step {saved_step}", last)
     assert not os.path.exists(os.path.join(run_dir, "summary.json"))
+
+
+@pytest.mark.parametrize("script", ["vlbirl_td3.py"])
+def test_a_run_that_ignores_sigint_as_a_background_job_goes_on_after_one(script, demos, tmp_path):
+    runs = str(tmp_path / "runs")
+    proc = start_until_checkpoint(
+        script, *command(script, demos, runs, 40), runs=runs, cwd=str(tmp_path), sigint=signal.SIG_IGN
+    )
+    try:
+        os.killpg(proc.pid, signal.SIGINT)
+        with pytest.raises(subprocess.TimeoutExpired):  # still running: the script took no handler of its own
+            proc.wait(timeout=5)
+    finally:
+        proc.kill()
+        proc.communicate()
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
