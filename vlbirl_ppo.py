@@ -803,6 +803,11 @@ def provenance() -> dict:
     commit = git("rev-parse", "HEAD")
     versions = dict(python=platform.python_version(), numpy=np.__version__, torch=str(torch.__version__))
     versions.update(gymnasium=gym.__version__, mujoco=mujoco.__version__)
+    cpu = platform.processor() or platform.machine()  # a seed's run repeats exactly on the same CPU model, not another
+    if os.path.exists("/proc/cpuinfo"):
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    versions.update(cpu=cpu)
     return {"git_commit": commit, "git_dirty": bool(git("status", "--porcelain", "-uno")) if commit else None, **versions}
 
 

@@ -33,6 +33,9 @@ from typing import Annotated, Literal
 import torch
 import tyro
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from vlbirl_td3 import provenance  # noqa: E402  (the scripts' own record of the machine)
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 METHODS = ("vlbirl", "vlbirl_paper", "gail", "airl", "bc", "vlbirl_transfer", "airl_transfer")
 DEPENDS = {"vlbirl_transfer": "vlbirl", "airl_transfer": "airl"}
@@ -220,7 +223,7 @@ class Launcher:
 def machine() -> dict:
     return {
         "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
+        "processor": provenance()["cpu"],  # the CPU's model: a seed's run repeats exactly only on the same one
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
         "torch": torch.__version__,

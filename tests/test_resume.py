@@ -72,7 +72,7 @@ def test_a_killed_run_resumes_from_its_last_checkpoint_and_finishes(script, demo
     with open(os.path.join(run_dir, "summary.json")) as f:
         summary = json.load(f)
     assert summary["total_timesteps"] == 6 * ITERATION[script] and summary["resumed_at"] == [saved_step]
-    assert summary["provenance"] == started
+    assert summary["provenance"] == started and started["cpu"]  # the CPU's model too: runs repeat exactly only on one
     (resumed_by,) = summary["resumed_provenance"]
     assert len(resumed_by["git_commit"]) == 40 and resumed_by["git_commit"] != started["git_commit"]
     # one TensorBoard history: each evaluation step once, in order, up to the end (none lost, none twice)
