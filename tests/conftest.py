@@ -12,6 +12,7 @@ import torch
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+torch.set_num_threads(1)  # one core per test process: `pytest -n auto` runs one process per core
 
 TINY_ENV = "InvertedPendulum-v4"
 
