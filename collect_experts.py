@@ -749,6 +749,19 @@ class SAC:
         return losses
 
 
+def new_run_dir(args: Args) -> str:
+    """A fresh runs/{env}__{exp}_{algo}__{seed}__{time} folder, never an existing one: made, not looked for first, so
+    that two trainings started in the same second get a folder each."""
+    stamp = int(time.time())
+    while True:
+        run_dir = os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}_{args.algo}__{args.seed}__{stamp}")
+        try:
+            os.makedirs(run_dir)
+            return run_dir
+        except FileExistsError:
+            stamp += 1
+
+
 def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
     """TD3 or SAC on the true reward, one update per env step; returns the path of the best expert checkpoint."""
     env = SubprocessEnv(args.env_id, args.seed) if args.async_env else make_env(args.env_id, args.seed)
@@ -1100,11 +1113,9 @@ if __name__ == "__main__":
         checkpoint_path = args.from_checkpoint
     else:
         check_env(args)
-        run_name = f"{args.env_id}__{args.exp_name}_{args.algo}__{args.seed}__{int(time.time())}"
-        run_dir = args.resume or os.path.join(args.runs_dir, run_name)
-        if args.resume and not os.path.exists(os.path.join(run_dir, "resume.pt")):
-            sys.exit(f"error: {run_dir} holds no resume.pt; give the folder of a run of this script")
-        os.makedirs(run_dir, exist_ok=bool(args.resume))  # a new run never writes into an existing folder
+        if args.resume and not os.path.exists(os.path.join(args.resume, "resume.pt")):
+            sys.exit(f"error: {args.resume} holds no resume.pt; give the folder of a run of this script")
+        run_dir = args.resume or new_run_dir(args)
         random.seed(args.seed)
         np.random.seed(args.seed)
         torch.manual_seed(args.seed)

@@ -835,14 +835,16 @@ def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool = False
 
 
 def new_run_dir(args: Args) -> tuple[str, str]:
-    """A fresh runs/{env}__{exp}__{seed}__{time} folder; an existing one is never reused."""
+    """A fresh runs/{env}__{exp}__{seed}__{time} folder, never an existing one: made, not looked for first, so that
+    two runs started in the same second (a grid's, a test runner's) get a folder each."""
     stamp = int(time.time())
-    while os.path.exists(os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")):
-        stamp += 1
-    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}"
-    path = os.path.join(args.runs_dir, run_name)
-    os.makedirs(path)
-    return run_name, path
+    while True:
+        run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}"
+        try:
+            os.makedirs(os.path.join(args.runs_dir, run_name))
+            return run_name, os.path.join(args.runs_dir, run_name)
+        except FileExistsError:
+            stamp += 1
 
 
 class Progress:
@@ -978,6 +980,17 @@ if __name__ == "__main__":
     warnings.filterwarnings("ignore", message=".*is out of date.*")  # gymnasium's per-env-made v4 warning: see the note
     args = tyro.cli(Args)
     args, resume = resumed_args(args) if args.resume else (resolve_defaults(args), None)
+    # from here on a Ctrl-C says where the run stopped (global_step) and where its newest resume.pt is (saved_step)
+    saved_step = resume["global_step"] if resume else None
+    global_step, run_dir = saved_step or 0, args.resume
+
+    def stopped() -> str:
+        """What Ctrl-C prints, from here on: where the run stopped and how it goes on."""
+        if saved_step is None:
+            return f"stopped at step {global_step}, before its first resume.pt: nothing to resume"
+        return f"stopped at step {global_step}; `python {sys.argv[0]} --resume {run_dir}` goes on from step {saved_step}"
+
+    exit_quietly_on_ctrl_c(stopped)
     if not 0 <= args.learning_starts < args.total_timesteps:
         fail(f"--learning-starts {args.learning_starts} must be at least 0 and below --total-timesteps {args.total_timesteps}")
     if min(args.irl_updates, args.gradient_steps, args.rollout_steps, args.eval_episodes, args.final_eval_episodes) < 1:
@@ -1117,15 +1130,6 @@ if __name__ == "__main__":
             best_return = best["eval_return"]
         print(f"resumed {run_dir} at step {global_step} of {args.total_timesteps}", flush=True)
     next_checkpoint = global_step + args.checkpoint_freq
-    saved_step = global_step if resume else None  # the step of the newest resume.pt
-
-    def stopped() -> str:
-        """What Ctrl-C prints: where the run stopped and how it goes on."""
-        if saved_step is None:
-            return f"stopped at step {global_step}, before its first resume.pt (at step {next_checkpoint}): nothing to resume"
-        return f"stopped at step {global_step}; `python {sys.argv[0]} --resume {run_dir}` goes on from step {saved_step}"
-
-    exit_quietly_on_ctrl_c(stopped)
 
     def resume_state() -> dict:
         """All that --resume needs, except the env's mid-episode state: a resumed run starts a new episode."""

@@ -284,42 +284,59 @@ if __name__ == "__main__":
     env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}  # gymnasium's "-v4 is out of date"
     launcher = Launcher(args)
     running, failed, done, start = {}, [], 0, time.time()
-    while pending or running:
-        for cell, handle in list(running.items()):
-            returncode = launcher.exit_status(handle)
-            if returncode is not None:
-                del running[cell]
-                done += 1
-                status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see its log.txt)"
-                if returncode != 0:
+    try:
+        while pending or running:
+            for cell, handle in list(running.items()):
+                returncode = launcher.exit_status(handle)
+                if returncode is not None:
+                    del running[cell]
+                    done += 1
+                    status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see its log.txt)"
+                    if returncode != 0:
+                        failed.append(cell)
+                    record["runs_done"] = done - len(failed)
+                    save_record()
+                    print(
+                        f"[{done}/{total}, {(time.time() - start) / 60:.1f} min] {' '.join(map(str, cell))}: {status}",
+                        flush=True,
+                    )
+            for cell in list(pending):
+                if len(running) >= args.jobs:
+                    break
+                env_id, demos, method, seed = cell
+                if method in DEPENDS and (env_id, demos, DEPENDS[method], seed) in failed:
+                    pending.remove(cell)
                     failed.append(cell)
-                record["runs_done"] = done - len(failed)
-                save_record()
-                print(
-                    f"[{done}/{total}, {(time.time() - start) / 60:.1f} min] {' '.join(map(str, cell))}: {status}", flush=True
-                )
-        for cell in list(pending):
-            if len(running) >= args.jobs:
-                break
-            env_id, demos, method, seed = cell
-            if method in DEPENDS and (env_id, demos, DEPENDS[method], seed) in failed:
+                    print(f"skipped {' '.join(map(str, cell))}: its {DEPENDS[method]} run failed", flush=True)
+                    continue
+                cmd = command(args, *cell, args.steps or BUDGETS[args.budget][env_id])
+                if cmd is None:
+                    continue
                 pending.remove(cell)
-                failed.append(cell)
-                print(f"skipped {' '.join(map(str, cell))}: its {DEPENDS[method]} run failed", flush=True)
-                continue
-            cmd = command(args, *cell, args.steps or BUDGETS[args.budget][env_id])
-            if cmd is None:
-                continue
-            pending.remove(cell)
-            folder = cell_dir(args.out, *cell)
-            os.makedirs(folder, exist_ok=True)
-            running[cell] = launcher.start(cmd, os.path.join(folder, "log.txt"), env)
-        if pending and not running:  # what is left waits on runs that are not in this grid
-            for cell in pending:
-                print(f"skipped {' '.join(map(str, cell))}: no finished {DEPENDS[cell[2]]} run to take its reward from")
-            failed += pending
-            break
-        time.sleep(1.0)
+                folder = cell_dir(args.out, *cell)
+                os.makedirs(folder, exist_ok=True)
+                running[cell] = launcher.start(cmd, os.path.join(folder, "log.txt"), env)
+            if pending and not running:  # what is left waits on runs that are not in this grid
+                for cell in pending:
+                    print(f"skipped {' '.join(map(str, cell))}: no finished {DEPENDS[cell[2]]} run to take its reward from")
+                failed += pending
+                break
+            time.sleep(1.0)
+    except KeyboardInterrupt:  # Ctrl-C reaches the local cells too: each writes its own resume line in its log.txt
+        for handle in running.values():
+            if launcher.executor is None:
+                handle[0].wait()
+        record.update(wall_time_s=time.time() - start, stopped=True)
+        save_record()
+        left = len(pending) + len(running) + len(failed)
+        cells = "the local runs stopped" if launcher.executor is None else "submitted jobs go on under submitit"
+        print(
+            f"\nstopped with {left} of {total} runs to go ({cells}); `python {' '.join(sys.argv)}` goes on: finished runs "
+            "are skipped and stopped ones resume from their resume.pt",
+            file=sys.stderr,
+            flush=True,
+        )
+        sys.exit(130)
     record.update(wall_time_s=time.time() - start, runs_failed=len(failed))
     save_record()
     print(f"grid finished in {(time.time() - start) / 60:.1f} min; {len(failed)} failed", flush=True)

@@ -16,6 +16,7 @@ import glob
 import importlib
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -107,8 +108,16 @@ def last_eval(run_dir: str) -> float:
     return acc.Scalars("eval/return_mean")[-1].value
 
 
+def stop(signum, frame):
+    """Ctrl-C: one line, not a traceback; the run under way has written its resume.pt every --checkpoint-freq steps."""
+    print(f"\nstopped; `python {' '.join(sys.argv)}` goes on: finished runs are read, a stopped one resumes", file=sys.stderr)
+    raise SystemExit(130)
+
+
 if __name__ == "__main__":
     args = tyro.cli(Args)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # left ignored in a shell's background job
+        signal.signal(signal.SIGINT, stop)
     if len(args.steps) != len(args.envs):
         sys.exit("error: --steps needs one number per --envs")
     rows = []

@@ -40,10 +40,10 @@ def error_line(script: str, *args: str) -> str:
     return lines[0]
 
 
-def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str, sigint=signal.SIG_DFL) -> subprocess.Popen:
+def start_until(script: str, *args: str, until: str, cwd: str = ROOT, sigint=signal.SIG_DFL) -> subprocess.Popen:
     """The script started in a session of its own, as from a terminal (SIGINT at its default, even where the tests
     run in a background job that ignores it; `sigint=signal.SIG_IGN`: as a shell's background job), returned once a
-    run folder under `runs` holds a resume.pt."""
+    file matches the glob pattern `until` (or it has ended, or after 120 s)."""
     proc = subprocess.Popen(
         [sys.executable, os.path.join(ROOT, script), *args],
         cwd=cwd,
@@ -55,9 +55,14 @@ def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str, sigint=
         preexec_fn=lambda: signal.signal(signal.SIGINT, sigint),
     )
     deadline = time.time() + 120
-    while not glob.glob(os.path.join(runs, "*", "resume.pt")) and proc.poll() is None and time.time() < deadline:
+    while not glob.glob(until) and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
     return proc
+
+
+def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str, sigint=signal.SIG_DFL) -> subprocess.Popen:
+    """`start_until` a run folder under `runs` holds a resume.pt."""
+    return start_until(script, *args, until=os.path.join(runs, "*", "resume.pt"), cwd=cwd, sigint=sigint)
 
 
 DISCRETE_ENV = "LunarLander-v3"

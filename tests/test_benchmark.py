@@ -4,6 +4,7 @@ import glob
 import importlib.util
 import json
 import os
+import signal
 import sys
 import time
 from types import SimpleNamespace
@@ -12,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import ROOT, TINY_ENV, error_line, run_script
+from conftest import ROOT, TINY_ENV, error_line, run_script, start_until
 from torch.utils.tensorboard import SummaryWriter
 
 import collect_experts
@@ -174,6 +175,19 @@ def test_run_goes_on_with_a_stopped_run_of_the_same_flags(tmp_path):
     assert bench_run.find_stopped(str(tmp_path / "runs"), wanted, defaults).endswith("done")
 
 
+def test_ctrl_c_stops_a_benchmark_run_in_one_line(tmp_path):
+    runs = str(tmp_path / "runs")
+    flags = ("--script", "vlbirl_td3.py", "--envs", TINY_ENV, "--steps", "100000", "--seeds", "1", "--runs-dir", runs)
+    proc = start_until("benchmark/run.py", *flags, until=os.path.join(runs, "*", "events.out.*"))
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines() == [
+        f"stopped; `python {os.path.join(ROOT, 'benchmark', 'run.py')} {' '.join(flags)}` goes on: finished runs are read, "
+        "a stopped one resumes"
+    ]
+
+
 # ----- benchmark/grid.py -----
 
 
@@ -221,6 +235,28 @@ def test_grid_resumes_a_stopped_vlbirl_cell_and_reruns_a_stopped_baseline(tmp_pa
     assert f"vlbirl_td3.py --resume {os.path.join(cell, 'old')}\n" in proc.stdout
     # a baseline cannot resume: its cell runs again, in a new folder
     assert "benchmark/baselines.py --method gail" in proc.stdout and "--resume" not in proc.stdout.split("gail")[1]
+
+
+def test_ctrl_c_stops_a_grid_and_its_running_cell_in_one_line_each(tmp_path):
+    """A Ctrl-C at the terminal reaches the grid and its local cells: the grid waits for the cell, records that it
+    stopped, says in one line how to go on and exits with 130; the cell leaves its own line in its log.txt."""
+    out = str(tmp_path / "grid")
+    flags = ("--envs", TINY_ENV, "--methods", "vlbirl", "--demos", "optimal", "--seeds", "1", "--steps", "100000")
+    flags = (*flags, "--out", out, "--tables", str(tmp_path / "tables"))
+    cell = grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1)
+    proc = start_until("benchmark/grid.py", *flags, until=os.path.join(cell, "*", "events.out.*"))  # the cell's run began
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines() == [
+        f"stopped with 1 of 1 runs to go (the local runs stopped); `python {os.path.join(ROOT, 'benchmark', 'grid.py')} "
+        f"{' '.join(flags)}` goes on: finished runs are skipped and stopped ones resume from their resume.pt"
+    ]
+    with open(os.path.join(cell, "log.txt")) as f:
+        assert f.read().strip().splitlines()[-1].startswith("stopped at step ")
+    (record,) = glob.glob(os.path.join(out, "grid_*.json"))
+    with open(record) as f:
+        assert json.load(f)["stopped"] is True
 
 
 def test_grid_medium_stages_name_their_cells():

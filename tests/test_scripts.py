@@ -380,3 +380,23 @@ def test_help_shows_every_default_and_each_flag_in_one_docstring_line(script):
     fields = [st for st in args.body if isinstance(st, ast.AnnAssign)]
     assert len(docs) == len(fields)
     assert [d.lineno for d in docs] == [d.end_lineno for d in docs], [d.value.value for d in docs if d.end_lineno > d.lineno]
+
+
+@pytest.mark.parametrize("script", ["vlbirl_td3", "vlbirl_ppo", "vlbirl_sac_assistive", "collect_experts"])
+def test_runs_started_in_the_same_second_get_a_folder_each_and_never_an_existing_one(script, tmp_path, monkeypatch):
+    """Two runs started in the same second (a grid's jobs, a test runner's processes) each get a folder of their own,
+    even where the other run makes its folder between a look and the make (the race of a look-then-make)."""
+    module = __import__(script)
+    monkeypatch.setattr(module.time, "time", lambda: 1797000000.5)
+    args = module.Args(env_id=TINY_ENV, runs_dir=str(tmp_path))
+    name = f"{TINY_ENV}__{args.exp_name}{'_' + args.algo if script == 'collect_experts' else ''}__{args.seed}__1797000000"
+    os.makedirs(os.path.join(tmp_path, name))
+    with open(os.path.join(tmp_path, name, "summary.json"), "w") as f:
+        f.write("a user's run")
+    monkeypatch.setattr(module.os.path, "exists", lambda path: False)  # the other run's folder not seen when looked for
+    made = [module.new_run_dir(args) for _ in range(3)]
+    paths = [m if isinstance(m, str) else m[1] for m in made]
+    assert [os.path.basename(p) for p in paths] == [name[:-1] + str(d) for d in (1, 2, 3)]
+    assert all(os.path.isdir(p) and not os.listdir(p) for p in paths)
+    with open(os.path.join(tmp_path, name, "summary.json")) as f:
+        assert f.read() == "a user's run"
