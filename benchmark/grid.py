@@ -329,7 +329,7 @@ if __name__ == "__main__":
         record.update(wall_time_s=time.time() - start, stopped=True)
         save_record()
         left = len(pending) + len(running) + len(failed)
-        cells = "the local runs stopped" if launcher.executor is None else "submitted jobs go on under submitit"
+        cells = "the local runs stopped" if launcher.executor is None else "jobs submitted through submitit not waited for"
         print(
             f"\nstopped with {left} of {total} runs to go ({cells}); `python {' '.join(sys.argv)}` goes on: finished runs "
             "are skipped and stopped ones resume from their resume.pt",
