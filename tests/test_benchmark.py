@@ -257,6 +257,7 @@ def test_ctrl_c_stops_a_grid_and_its_running_cell_in_one_line_each(tmp_path):
     (record,) = glob.glob(os.path.join(out, "grid_*.json"))
     with open(record) as f:
         assert json.load(f)["stopped"] is True
+    assert "stopped (Ctrl-C) after" in aggregate.grid_record(out)  # the tables do not list it as a finished grid
 
 
 def test_grid_medium_stages_name_their_cells():
