@@ -755,9 +755,10 @@ def new_run_dir(args: Args) -> tuple[str, str]:
     stamp = int(time.time())
     while True:
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}"
+        run_dir = os.path.join(args.runs_dir, run_name)
         try:
-            os.makedirs(os.path.join(args.runs_dir, run_name))
-            return run_name, os.path.join(args.runs_dir, run_name)
+            os.makedirs(run_dir)
+            return run_name, run_dir
         except FileExistsError:
             stamp += 1
 
@@ -790,12 +791,14 @@ def fail(message: str):
 
 
 def exit_quietly_on_ctrl_c(stopped: Callable[[], str]):
-    """Ctrl-C prints one line, stopped(), and exits with status 130, instead of a traceback. Left alone where SIGINT
-    is ignored (a job a shell started in the background, which a Ctrl-C at the terminal is not meant to stop)."""
+    """Ctrl-C prints one line, stopped(), and exits with status 130, instead of a traceback; a second Ctrl-C while it
+    exits is ignored. Left alone where SIGINT is ignored (a job a shell started in the background, which a Ctrl-C at
+    the terminal is not meant to stop)."""
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         return
 
     def stop(signum, frame):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         print(f"\n{stopped()}", file=sys.stderr, flush=True)
         raise SystemExit(130)
 
@@ -1006,13 +1009,13 @@ if __name__ == "__main__":
 
     best_path, resume_path = os.path.join(run_dir, "best.pt"), os.path.join(run_dir, "resume.pt")
     best_return, best = -math.inf, checkpoint(0)
-    global_step, next_eval, wall_time_before, resumed_at, resumed_provenance = 0, args.eval_freq, 0.0, [], []
+    next_eval, wall_time_before, resumed_at, resumed_provenance = args.eval_freq, 0.0, [], []
     if resume:  # --resume: everything resume.pt holds (see `resume_state` below) back in place
         for name, obj in resumable.items():
             obj.load_state_dict(resume[name])
         rb.load_state_dict(resume["buffer"])
         set_rng_state(resume["rng"], env.action_space)
-        global_step, next_eval, wall_time_before = resume["global_step"], resume["next_eval"], resume["wall_time_s"]
+        next_eval, wall_time_before = resume["next_eval"], resume["wall_time_s"]
         resumed_at = [*resume["resumed_at"], global_step]
         # and the commit that goes on from there (resume.pt files written before 2026-12-17 have no list)
         resumed_provenance = [*resume.get("resumed_provenance", []), provenance()]

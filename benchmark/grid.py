@@ -24,6 +24,7 @@ import glob
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
 import time
@@ -323,6 +324,7 @@ if __name__ == "__main__":
                 break
             time.sleep(1.0)
     except KeyboardInterrupt:  # Ctrl-C reaches the local cells too: each writes its own resume line in its log.txt
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C would cut that short with a traceback
         for handle in running.values():
             if launcher.executor is None:
                 handle[0].wait()

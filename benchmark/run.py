@@ -110,6 +110,7 @@ def last_eval(run_dir: str) -> float:
 
 def stop(signum, frame):
     """Ctrl-C: one line, not a traceback; the run under way has written its resume.pt every --checkpoint-freq steps."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while the run under way stops: ignored
     print(f"\nstopped; `python {' '.join(sys.argv)}` goes on: finished runs are read, a stopped one resumes", file=sys.stderr)
     raise SystemExit(130)
 

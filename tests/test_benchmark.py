@@ -1,5 +1,6 @@
 """benchmark/: the baselines, the grid runner, the aggregator and the expert ranking, on budgets of seconds."""
 
+import contextlib
 import glob
 import importlib.util
 import json
@@ -246,6 +247,10 @@ def test_ctrl_c_stops_a_grid_and_its_running_cell_in_one_line_each(tmp_path):
     cell = grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1)
     proc = start_until("benchmark/grid.py", *flags, until=os.path.join(cell, "*", "events.out.*"))  # the cell's run began
     os.killpg(proc.pid, signal.SIGINT)
+    for _ in range(10):  # more Ctrl-Cs while the grid waits for its cell to stop (an impatient user) change nothing
+        time.sleep(0.05)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert err.strip().splitlines() == [
