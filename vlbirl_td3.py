@@ -1150,8 +1150,10 @@ if __name__ == "__main__":
                 save_atomic(best, best_path)
         if global_step >= next_checkpoint or global_step >= args.total_timesteps:
             next_checkpoint = global_step + args.checkpoint_freq
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # a Ctrl-C here waits until saved_step is true
             save_atomic(resume_state(), resume_path)
             saved_step = global_step
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     sps = global_step / (time.time() - start_time)
     if args.save_model:
         final = {**checkpoint(global_step), **{name: opt.state_dict() for name, opt in optimizers.items()}}

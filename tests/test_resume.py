@@ -7,10 +7,11 @@ import re
 import shutil
 import signal
 import subprocess
+import sys
 
 import pytest
 import torch
-from conftest import assert_same, error_line, run_script, scalars, start_until_checkpoint
+from conftest import ROOT, assert_same, error_line, run_script, scalars, start_until_checkpoint
 
 # One iteration is ITERATION env steps in each script; a checkpoint after each.
 ITERATION = {"vlbirl_td3.py": 500, "vlbirl_sac_assistive.py": 500, "vlbirl_ppo.py": 512}
@@ -94,6 +95,37 @@ def test_ctrl_c_stops_a_run_with_one_line_that_says_how_to_go_on(script, demos, 
     last = err.strip().splitlines()[-1]
     assert re.fullmatch(rf"stopped at step \d+; `python \S*{script} --resume {run_dir}` goes on from step {saved_step}", last)
     assert not os.path.exists(os.path.join(run_dir, "summary.json"))
+
+
+# Loaded before the script (sitecustomize): a Ctrl-C in the instant after os.replace has put resume.pt in place
+CTRL_C_AS_RESUME_PT_LANDS = """import os, signal
+replace = os.replace
+def replace_then_ctrl_c(src, dst, *args, **kwargs):
+    replace(src, dst, *args, **kwargs)
+    if str(dst).endswith("resume.pt"):
+        os.kill(os.getpid(), signal.SIGINT)
+os.replace = replace_then_ctrl_c
+"""
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_ctrl_c_as_resume_pt_lands_names_it(script, demos, tmp_path):
+    (tmp_path / "sitecustomize.py").write_text(CTRL_C_AS_RESUME_PT_LANDS)
+    runs = str(tmp_path / "runs")
+    proc = subprocess.run(
+        [sys.executable, os.path.join(ROOT, script), *command(script, demos, runs, 40)],
+        cwd=str(tmp_path),
+        env={**os.environ, "PYTHONPATH": str(tmp_path), "PYTHONWARNINGS": "ignore::DeprecationWarning"},
+        capture_output=True,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as from a terminal
+        timeout=120,
+    )
+    assert proc.returncode == 130, proc.stderr
+    run_dir = the_run(runs)
+    assert load(os.path.join(run_dir, "resume.pt"))["global_step"] == ITERATION[script]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.endswith(f"--resume {run_dir}` goes on from step {ITERATION[script]}"), last
 
 
 @pytest.mark.parametrize("script", ["vlbirl_td3.py"])
