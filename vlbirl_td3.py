@@ -891,14 +891,15 @@ if __name__ == "__main__":
     warnings.filterwarnings("ignore", message=".*is out of date.*")  # gymnasium's per-env-made v4 warning: see the note
     args = tyro.cli(Args)
     args, resume = resumed_args(args) if args.resume else (resolve_defaults(args), None)
-    # from here on a Ctrl-C says where the run stopped (global_step) and where its newest resume.pt is (saved_step)
-    saved_step = resume["global_step"] if resume else None
-    global_step, run_dir = saved_step or 0, args.resume
+    global_step, run_dir = (resume["global_step"] if resume else 0), args.resume
 
     def stopped() -> str:
-        """What Ctrl-C prints, from here on: where the run stopped and how it goes on."""
-        if saved_step is None:
+        """What Ctrl-C prints, from here on: where the run stopped, and the step of the resume.pt on disk, read there
+        (a variable set after writing it would lag behind a Ctrl-C that comes between the two)."""
+        path = os.path.join(run_dir, "resume.pt") if run_dir else None
+        if path is None or not os.path.exists(path):
             return f"stopped at step {global_step}, before its first resume.pt: nothing to resume"
+        saved_step = torch.load(path, mmap=True, weights_only=True)["global_step"]
         return f"stopped at step {global_step}; `python {sys.argv[0]} --resume {run_dir}` goes on from step {saved_step}"
 
     exit_quietly_on_ctrl_c(stopped)
@@ -1150,10 +1151,7 @@ if __name__ == "__main__":
                 save_atomic(best, best_path)
         if global_step >= next_checkpoint or global_step >= args.total_timesteps:
             next_checkpoint = global_step + args.checkpoint_freq
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # a Ctrl-C here waits until saved_step is true
             save_atomic(resume_state(), resume_path)
-            saved_step = global_step
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     sps = global_step / (time.time() - start_time)
     if args.save_model:
         final = {**checkpoint(global_step), **{name: opt.state_dict() for name, opt in optimizers.items()}}
