@@ -95,13 +95,11 @@ class Args:
     termination: Literal["absorbing", "paper", "ignore"] = "absorbing"
     """at a true termination: absorbing (a learned absorbing state, as DAC; ours), paper (stop bootstrapping), ignore"""
     mean_coef: float = 0.1
-    """weight of the mean penalty on R_phi's mu (ours; 0: the paper's, and the reward drifts without end)"""
-    mean_penalty: Literal["mean", "each"] = "each"
-    """each: mean_coef E[mu^2], every reward pulled to 0; mean: mean_coef (E[mu])^2, the batch's mean only"""
+    """weight of the mean penalty E[mu^2] on R_phi's mu (ours; 0: the paper's, and the reward drifts without end)"""
     grad_penalty: float = 10.0
     """weight of DAC's gradient penalty E[(||grad C_theta|| - 1)^2] on expert-learner interpolates (ours; 0: paper)"""
-    absorbing_reward: Literal["average", "bounded", "floor", "learned"] = "average"
-    """R_phi(s_abs): the batch's learner mean (average; ours), in [worst learner, best expert] (bounded), floor, learned"""
+    absorbing_reward: Literal["average", "learned"] = "average"
+    """R_phi(s_abs)'s mean: the learner pairs' mean reward in each IRL batch (average; ours), or learned by Eq. (11)"""
     expert_noise: bool = False
     """add the learner's exploration noise to the expert actions that C_theta sees (ours; off: the paper's)"""
     paper_exact: bool = False
@@ -496,21 +494,18 @@ def reward_loss(
     var_coef: float,
     optimality: str,
     mean_coef: float = 0.0,
-    mean_penalty: str = "each",
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Algorithm 1, line 8, Eq. (11): mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r).
 
     r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
     closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss.
-    `mean_coef` > 0 adds the mean penalty, not in the paper: mean_coef (E[mu])^2 ("mean") or mean_coef E[mu^2]
-    ("each") (docs/paper.md, "Where episodes end")."""
+    `mean_coef` > 0 adds the mean penalty mean_coef E[mu^2], not in the paper (docs/paper.md, "Where episodes end")."""
     r, mu, sigma = reward_net.sample(obs, actions)
     q_logits = optimality_logits(r, v, v_next, terminations, gamma, optimality)
     kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
     var = sigma.pow(2).mean()
-    penalty = mu.mean().pow(2) if mean_penalty == "mean" else mu.pow(2).mean()
     info = {"reverse_kl": kl, "reward_var": var, "q_mean": torch.sigmoid(q_logits).mean(), "mu": mu}
-    return kl + var_coef * var + mean_coef * penalty, info
+    return kl + var_coef * var + mean_coef * mu.pow(2).mean(), info
 
 
 def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner_obs, learner_actions) -> torch.Tensor:
@@ -569,23 +564,16 @@ def irl_update(
         args.var_coef,
         args.optimality,
         args.mean_coef,
-        args.mean_penalty,
     )
     reward_optimizer.zero_grad(set_to_none=True)
     r_loss.backward()
     reward_optimizer.step()
 
     mu, n_e = info["mu"].detach(), len(e_obs)
-    if reward_net.absorbing and args.absorbing_reward != "learned":  # R_phi(s_abs) set from the real pairs' rewards
-        with torch.no_grad():
-            # over pairs not at s_abs; masked, not indexed, so that no update waits on the device
-            real, mu_abs = l_obs[:, -1] == 0, reward_net.out_absorbing[0]
-            if args.absorbing_reward == "average":  # an end is worth the learner's average step, for ever
-                mu_abs.copy_((mu[n_e:] * real).sum() / real.sum().clamp(min=1))
-            else:  # floor: the learner's worst step; bounded: between that and the expert's best
-                worst = torch.where(real, mu[n_e:], math.inf).amin()
-                best = torch.where(e_obs[:, -1] == 0, mu[:n_e], -math.inf).amax()
-                mu_abs.copy_(worst if args.absorbing_reward == "floor" else mu_abs.clamp(worst, best.clamp(min=worst)))
+    if reward_net.absorbing and args.absorbing_reward == "average":  # an end is worth the learner's average step
+        with torch.no_grad():  # over the learner pairs not at s_abs; masked, not indexed: no update waits on the device
+            real = l_obs[:, -1] == 0
+            reward_net.out_absorbing[0].copy_((mu[n_e:] * real).sum() / real.sum().clamp(min=1))
     return {
         "losses/classifier_loss": c_loss.detach(),
         "losses/reward_loss": r_loss.detach(),

@@ -9,7 +9,8 @@ the same effective arguments (the script's defaults with the given flags, as its
 instead of run again, and a run of them that was stopped goes on from its resume.pt (--resume): a stopped benchmark
 resumes, and a change of a default is never mistaken for the old one. A flag that is newer than a run counts there
 as at the setting that did what the run did (BEFORE_FLAG), or else at its default (a new flag's default is then the
-old behaviour).
+old behaviour). A flag that was removed since a run matches only at the setting that today's code always does
+(AFTER_REMOVAL); a run made with any other setting of it is never read as a run of today's code.
 """
 
 import glob
@@ -50,6 +51,7 @@ class Args:
 
 IGNORED = ("exp_name", "runs_dir", "resume", "checkpoint_freq", "progress_freq")  # where and how a run is kept and shown
 BEFORE_FLAG = {"absorbing_reward": "learned"}  # what a flag's setting was, in effect, in runs made before it existed
+AFTER_REMOVAL = {"mean_penalty": "each"}  # a removed flag: the one setting that today's code does (removed in 2026-12)
 
 
 def effective_args(script: str, flags: list[str]) -> tuple[dict, dict]:
@@ -72,6 +74,9 @@ def same_run(ran: dict, wanted: dict, defaults: dict) -> bool:
     """Whether a run's recorded Args are the wanted ones."""
     ran = {k: v for k, v in ran.items() if k not in IGNORED}
     ran |= {k: BEFORE_FLAG.get(k, defaults[k]) for k in wanted.keys() - ran.keys()}  # flags newer than the run
+    for k in ran.keys() - wanted.keys():  # flags removed since the run
+        if k not in AFTER_REMOVAL or ran.pop(k) != AFTER_REMOVAL[k]:
+            return False
     return ran == wanted
 
 

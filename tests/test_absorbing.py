@@ -177,13 +177,12 @@ def test_gradient_penalty_leaves_out_pairs_with_the_absorbing_state(v):
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
-@pytest.mark.parametrize("kind", ["learned", "floor", "bounded", "average"])
+@pytest.mark.parametrize("kind", ["learned", "average"])
 @pytest.mark.parametrize("start", [-10.0, 10.0])
-def test_absorbing_reward_floor_bounded_average_and_learned_by_their_definitions(v, kind, start):
-    """--absorbing-reward floor: after an IRL update, R_phi(s_abs)'s mean is the lowest mean R_phi gave a learner pair
-    of the batch that is not at s_abs; bounded: the learned value held between that and the highest mean of an
-    expert pair (s_abs rows of either side do not count); average: the mean over those learner pairs; learned: where
-    the optimizer moved it."""
+def test_absorbing_reward_average_and_learned_by_their_definitions(v, kind, start):
+    """--absorbing-reward average: after an IRL update, R_phi(s_abs)'s mean is the mean R_phi gave the learner pairs
+    of the batch that are not at s_abs (s_abs rows of either side do not count); learned: where the optimizer moved
+    it."""
     s_abs = torch.tensor([[0.0, 0.0, 1.0]])
     for seed in range(100):  # nets and batches where the expert's best reward is above the learner's worst
         torch.manual_seed(seed)
@@ -201,7 +200,7 @@ def test_absorbing_reward_floor_bounded_average_and_learned_by_their_definitions
         if best > worst + 0.1:
             break
     args = SimpleNamespace(
-        grad_penalty=0.0, gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.1, mean_penalty="each",
+        grad_penalty=0.0, gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.1,
         absorbing_reward=kind,
     )  # fmt: skip
     optimizers = [torch.optim.Adam(net.parameters(), lr=1e-2) for net in (classifier, reward_net)]
@@ -209,30 +208,26 @@ def test_absorbing_reward_floor_bounded_average_and_learned_by_their_definitions
         reward_net.out_absorbing[0] = start  # outside every pair's reward: the s_abs rows must not count
     v.irl_update(classifier, reward_net, *optimizers, lambda obs: torch.zeros(len(obs)), e_batch, l_batch, args)
     after = reward_net.out_absorbing[0].item()
-    if kind == "floor":
-        assert after == pytest.approx(worst, abs=1e-6)
-    elif kind == "bounded":
-        assert after == pytest.approx(worst if start < 0 else best, abs=1e-6)
-    elif kind == "average":
+    if kind == "average":
         assert after == pytest.approx(average, abs=1e-6) and worst < after < best
     else:
         assert after != start and abs(after - start) < 0.1  # one Adam step of 1e-2
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
-def test_the_two_mean_penalties_by_their_closed_forms(v):
+def test_the_mean_penalty_by_its_closed_form(v):
     torch.manual_seed(0)
     reward_net = v.RewardNet(3, 2, (8,))
     obs, act, zeros = torch.randn(32, 3), torch.randn(32, 2), torch.zeros(32)
     p_logits = torch.randn(32)
 
-    def loss(coef: float, kind: str) -> torch.Tensor:
+    def loss(coef: float) -> torch.Tensor:
         torch.manual_seed(3)
-        return v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", coef, kind)[0]
+        return v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, 0.99, 0.0, "advantage", coef)[0]
 
     mu = reward_net(obs, act)[0]
-    torch.testing.assert_close(loss(0.5, "mean") - loss(0.0, "mean"), 0.5 * mu.mean().pow(2))
-    torch.testing.assert_close(loss(0.5, "each") - loss(0.0, "each"), 0.5 * mu.pow(2).mean())
+    torch.testing.assert_close(loss(0.5) - loss(0.0), 0.5 * mu.pow(2).mean())  # E[mu^2], not (E[mu])^2
+    assert not torch.isclose(0.5 * mu.pow(2).mean(), 0.5 * mu.mean().pow(2))
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)

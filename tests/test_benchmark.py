@@ -151,6 +151,19 @@ def test_run_reads_a_finished_run_whose_flags_match_and_fills_in_flags_newer_tha
     assert bench_run.find_summary(str(tmp_path / "runs"), *other) is None
 
 
+def test_run_reads_a_run_with_a_removed_flag_only_at_the_setting_that_todays_code_does(tmp_path):
+    wanted, defaults = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
+    assert "mean_penalty" not in wanted  # removed; its setting "each" is what the mean penalty now always is
+    for name, setting in (("each", "each"), ("mean", "mean"), ("unknown", None)):
+        os.makedirs(tmp_path / name / "a")
+        ran = {**wanted, "mean_penalty": setting} if setting else {**wanted, "no_such_flag": 1}
+        with open(tmp_path / name / "a" / "summary.json", "w") as f:
+            json.dump({"args": ran}, f)
+    assert bench_run.find_summary(str(tmp_path / "each"), wanted, defaults) is not None
+    assert bench_run.find_summary(str(tmp_path / "mean"), wanted, defaults) is None
+    assert bench_run.find_summary(str(tmp_path / "unknown"), wanted, defaults) is None
+
+
 def test_run_reads_a_resumed_run_as_the_run_it_finished(tmp_path):
     wanted, defaults = bench_run.effective_args("vlbirl_td3.py", ["--env-id", "Hopper-v4", "--seed", "2"])
     os.makedirs(tmp_path / "runs" / "a")

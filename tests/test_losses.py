@@ -197,9 +197,7 @@ def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone(m)
     obs, act, next_obs = batch(128)
     expert_batch = (obs + 2.0, act * 0.1, next_obs + 2.0, torch.zeros(128))  # a separable "expert"
     learner_batch = (obs, act, next_obs, torch.zeros(128))
-    args = SimpleNamespace(
-        gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.0, mean_penalty="mean", grad_penalty=0.0
-    )
+    args = SimpleNamespace(gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.0, grad_penalty=0.0)
 
     def value(o):
         return qf(o, actor(o)).min(0).values
