@@ -1108,6 +1108,8 @@ if __name__ == "__main__":
     torch.set_num_threads(args.torch_threads)
     torch.set_flush_denormal(True)  # denormal floats in Adam's moments made each update about 2x slower on CPUs
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    if args.cuda and device.type == "cpu":
+        print("note: --cuda, but this torch sees no CUDA device (requirements.txt installs the CPU build): on the CPU")
 
     if args.from_checkpoint:
         checkpoint_path = args.from_checkpoint

@@ -157,7 +157,8 @@ def test_collect_ppo_continuous_keeps_the_normaliser(tmp_path):
     out = str(tmp_path / "ip.npz")
     args = ("--env-id", "InvertedPendulum-v4", "--algo", "ppo", "--total-timesteps", "512", "--num-envs", "2")
     args += ("--num-steps", "256", "--update-epochs", "1", "--eval-freq", "512", "--eval-episodes", "1")
-    run_script("collect_experts.py", *args, "--num-episodes", "1", "--output", out, cwd=str(tmp_path))
+    proc = run_script("collect_experts.py", *args, "--num-episodes", "1", "--output", out, "--cuda", cwd=str(tmp_path))
+    assert torch.cuda.is_available() or "note: --cuda, but this torch sees no CUDA device" in proc.stdout
     ckpt = torch.load(out.replace(".npz", ".pt"), weights_only=True)
     assert ckpt["normalize_obs"] is True and ckpt["actor"]["obs_count"] > 500  # every step updated the statistics
 
@@ -166,7 +167,8 @@ def test_vlbirl_ppo_end_to_end(tiny_discrete_demos, tmp_path):
     runs = tmp_path / "runs"
     args = ("--expert-data", tiny_discrete_demos, "--total-timesteps", "2048", "--num-envs", "2", "--num-steps", "256")
     args += ("--update-epochs", "2", "--eval-freq", "1024", "--eval-episodes", "1", "--final-eval-episodes", "3")
-    run_script("vlbirl_ppo.py", *args, "--runs-dir", str(runs))
+    proc = run_script("vlbirl_ppo.py", *args, "--runs-dir", str(runs), "--cuda")  # --cuda on this CPU build: a note
+    assert torch.cuda.is_available() or "note: --cuda, but this torch sees no CUDA device" in proc.stdout
     (run_dir,) = glob.glob(str(runs / "*"))
     with open(os.path.join(run_dir, "summary.json")) as f:
         summary = json.load(f)

@@ -241,7 +241,9 @@ TINY_SAC = (
 
 def test_vlbirl_sac_end_to_end(tiny_sac_demos, tmp_path):
     runs = tmp_path / "runs"
-    run_script("vlbirl_sac_assistive.py", *TINY_SAC, "--expert-data", tiny_sac_demos, "--runs-dir", str(runs), "--save-model")
+    flags = ("--expert-data", tiny_sac_demos, "--runs-dir", str(runs), "--save-model", "--cuda")
+    proc = run_script("vlbirl_sac_assistive.py", *TINY_SAC, *flags)
+    assert torch.cuda.is_available() or "note: --cuda, but this torch sees no CUDA device" in proc.stdout
     (run_dir,) = glob.glob(str(runs / "*"))
     assert os.path.basename(run_dir).startswith(f"{CONTINUOUS_ARM_ENV}__vlbirl_sac__1__")
     with open(os.path.join(run_dir, "summary.json")) as f:

@@ -355,8 +355,10 @@ def test_progress_lines_go_to_a_terminal_and_nowhere_else(tiny_demos, tmp_path):
     assert re.search(r"step +\d+/600 +SPS +\d+ +ETA ", text) and "note: InvertedPendulum-v4, not the newer -v5" in text
     # through a pipe, with every warning shown: no progress lines, and gymnasium's v4 warning not once per env made
     warnings_on = {"PYTHONWARNINGS": "default"}
-    piped = run_script("vlbirl_td3.py", *flags, "--runs-dir", str(tmp_path / "pipe"), cwd=str(tmp_path), env=warnings_on)
+    piped_flags = (*flags, "--runs-dir", str(tmp_path / "pipe"), "--cuda")  # --cuda on this CPU build: a note
+    piped = run_script("vlbirl_td3.py", *piped_flags, cwd=str(tmp_path), env=warnings_on)
     assert "/600" not in piped.stdout and "out of date" not in piped.stderr
+    assert torch.cuda.is_available() or "note: --cuda, but this torch sees no CUDA device" in piped.stdout
 
 
 # ----- --help -----
