@@ -954,7 +954,14 @@ def resumed_args(cli: Args) -> tuple[Args, dict]:
     if not os.path.exists(path):
         fail(f"--resume {cli.resume} holds no resume.pt; give the folder of a run of this script (runs/...)")
     state = torch.load(path, map_location="cpu", weights_only=True)
-    saved = replace(Args(**state["args"]), resume=cli.resume)
+    # a run of an older script: the settings removed after commit ba11fba cannot go on here; the one each kept can
+    recorded = {k: v for k, v in state["args"].items() if (k, v) != ("mean_penalty", "each")}
+    gone = [f"--{k.replace('_', '-')} {v}" for k, v in recorded.items() if k not in Args.__dataclass_fields__]
+    gone += [f"--absorbing-reward {v}" for v in [recorded.get("absorbing_reward")] if v in ("bounded", "floor")]
+    if gone:
+        commit = state["provenance"]["git_commit"]
+        fail(f"{cli.resume} ran with {', '.join(gone)}, which this script no longer has; resume it at its commit {commit}")
+    saved = replace(Args(**recorded), resume=cli.resume)
     args = tyro.cli(Args, default=saved)  # the command line again, now over the run's own settings
     changed = [f.name for f in fields(Args) if f.name not in RESUMABLE and getattr(args, f.name) != getattr(saved, f.name)]
     if changed:
