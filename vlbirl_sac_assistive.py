@@ -957,7 +957,8 @@ def resumed_args(cli: Args) -> tuple[Args, dict]:
     # a run of an older script: the settings removed after commit ba11fba cannot go on here; the one each kept can
     recorded = {k: v for k, v in state["args"].items() if (k, v) != ("mean_penalty", "each")}
     gone = [f"--{k.replace('_', '-')} {v}" for k, v in recorded.items() if k not in Args.__dataclass_fields__]
-    gone += [f"--absorbing-reward {v}" for v in [recorded.get("absorbing_reward")] if v in ("bounded", "floor")]
+    if recorded.get("absorbing_reward") in ("bounded", "floor"):
+        gone.append(f"--absorbing-reward {recorded['absorbing_reward']}")
     if gone:
         commit = state["provenance"]["git_commit"]
         fail(f"{cli.resume} ran with {', '.join(gone)}, which this script no longer has; resume it at its commit {commit}")
