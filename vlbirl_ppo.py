@@ -184,7 +184,8 @@ class AbsorbingIndicator(gym.ObservationWrapper):
     def __init__(self, env: gym.Env):
         super().__init__(env)
         space = env.observation_space
-        self.observation_space = gym.spaces.Box(np.append(space.low, 0.0), np.append(space.high, 1.0), dtype=space.dtype)
+        low, high = np.append(space.low, 0.0).astype(space.dtype), np.append(space.high, 1.0).astype(space.dtype)
+        self.observation_space = gym.spaces.Box(low, high, dtype=space.dtype)  # bounds in its dtype: no warning
 
     def observation(self, obs: np.ndarray) -> np.ndarray:
         return with_indicator(obs)

@@ -60,6 +60,24 @@ def test_the_indicator_and_the_absorbing_state(v):
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_indicator_widens_the_space_in_its_own_dtype_without_a_warning(v, dtype):
+    """LunarLander's and Assistive Gym's spaces are float32: bounds appended in float64 made gymnasium warn on each run."""
+    import warnings
+
+    import gymnasium as gym
+
+    env = gym.make("MountainCarContinuous-v0")
+    env.observation_space = gym.spaces.Box(np.array([-1.2, -0.07], dtype), np.array([0.6, 0.07], dtype), dtype=dtype)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        space = v.AbsorbingIndicator(env).observation_space
+    assert space.dtype == dtype and space.low.dtype == dtype
+    np.testing.assert_array_equal(space.low, np.array([-1.2, -0.07, 0.0], dtype))
+    np.testing.assert_array_equal(space.high, np.array([0.6, 0.07, 1.0], dtype))
+
+
+@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
 def test_classifier_and_reward_at_the_absorbing_state_are_its_own_parameters(v):
     torch.manual_seed(0)
     nets = [v.Classifier(3, 2, (8,), absorbing=True), v.RewardNet(3, 2, (8,), absorbing=True)]
