@@ -1,33 +1,24 @@
 """VLB-IRL with a SAC learner, for Assistive Gym (FeedingSawyer, BedBathingSawyer, ScratchItchSawyer, Sec. 5.2).
 
-Paper: "A Novel Variational Lower Bound for Inverse Reinforcement Learning" (Gui and Doshi). Read beside
-`docs/paper.md`, which says how this project reads the paper's equations. In short:
-
-- C_theta(s, a), the classifier, gives the "true" optimality p(O=1 | s, a) = sigmoid(C_theta(s, a)) (Eq. (7)).
-- R_phi(s, a) = N(mu, sigma^2) is the learned reward; a sample is r = mu + sigma * eps (reparameterisation).
-- q(O=1 | r) = sigmoid(r + gamma * V(s') - V(s)) (Eq. (10)), or sigmoid(r) with `--optimality reward`.
-- R_phi minimises KL(Bernoulli(q) || Bernoulli(p)) + lambda * Var(r) (Eq. (11), read with sigmoid(A) for the
-  paper's sigmoid(exp(A)), and with the variance penalised, as Theorem 2 bounds the error by M Var(r)).
-- SAC learns on r from R_phi, recomputed at every update; the environment reward is only logged and evaluated.
-  V(s) = min_i Q_i(s, a) - alpha log pi(a | s), a ~ pi(. | s), is SAC's soft value.
-- Assistive Gym (old `gym` 0.21 API, installed from GitHub: docs/assistive_gym.md) is adapted to gymnasium; any
-  gymnasium continuous-control env works as well, e.g. the robot-arm task Reacher-v4, whose demonstrations ship.
-- Not in the paper, each a flag, all undone by `--paper-exact`: absorbing terminal states (`--termination
-  absorbing`, Kostrikov et al. 2019; an end worth the learner's average step, `--absorbing-reward average`), the
-  mean penalty `--mean-coef` and a gradient penalty on C_theta `--grad-penalty`; docs/paper.md ("Where episodes
-  end") says why and what each does.
+Gui and Doshi, "A Novel Variational Lower Bound for Inverse Reinforcement Learning". docs/paper.md maps Algorithm 1
+and each equation to the code (the comments cite them), and says how we read the paper and what we add: absorbing
+states, a mean penalty and a gradient penalty, each a flag that --paper-exact undoes.
+SAC learns on R_phi's reward, recomputed at every update; the env's reward is only logged and evaluated. Assistive
+Gym (old gym 0.21 API: docs/assistive_gym.md) is adapted to gymnasium; any gymnasium Box-action env works too.
 
     python vlbirl_sac_assistive.py --env-id FeedingSawyer-v1
     python vlbirl_sac_assistive.py --env-id Reacher-v4
     python vlbirl_sac_assistive.py --resume runs/Reacher-v4__vlbirl_sac__1__1797400000   # go on after a stop
 """
 
+import contextlib
 import copy
+import importlib.metadata
+import importlib.util
 import json
 import math
 import os
 import platform
-import random
 import signal
 import subprocess
 import sys
@@ -63,7 +54,7 @@ class Args:
     total_timesteps: int = 1_000_000
     """environment steps of the learner"""
     seed: int = 1
-    """seed of torch, numpy, the env and its action space"""
+    """seed of torch, the env and its action space"""
     torch_deterministic: bool = True
     """cudnn's deterministic kernels (CleanRL's flag; the CPU's are deterministic already)"""
     exp_name: str = os.path.basename(__file__).removesuffix(".py")
@@ -118,6 +109,8 @@ class Args:
     """expert and learner minibatch size of each classifier and reward update (each side)"""
     irl_updates: int = 100
     """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
+    irl_warmup: int = 0
+    """more classifier and reward updates in the first iteration, before the learner's first (docs/paper.md, "warm-up")"""
     reward_checkpoint: Annotated[str | None, shown("off", "PATH")] = None
     """reward transfer: a fresh learner on the frozen R_phi of a VLB-IRL run's best.pt (Algorithm 1 without 5-8)"""
 
@@ -257,8 +250,8 @@ def make_env(env_id: str, seed: int) -> gym.Env:
 
 
 class AbsorbingIndicator(gym.ObservationWrapper):
-    """--termination absorbing: one more observation feature, the absorbing indicator, 0 in every state of the env;
-    the absorbing state s_abs is all zeros but this 1 (Kostrikov et al. 2019, Sec. 4.2)."""
+    """--termination absorbing: the absorbing indicator as one more feature, 0 in the env's states; s_abs
+    is all zeros but this 1 (Kostrikov et al. 2019, Sec. 4.2; docs/paper.md, "Where episodes end")."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -281,10 +274,8 @@ def absorbing_state(obs_dim: int) -> np.ndarray:
 
 
 def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[str, np.ndarray]:
-    """The expert pairs of Algorithm 1, line 6: obs, actions, next_obs, terminations. With absorbing states (the
-    observations already carry the indicator) each true termination's s' becomes s_abs and is followed by the
-    self-loop (s_abs, a_0, s_abs), and nothing is terminated: the classifier sees how often the expert reaches s_abs,
-    as it sees it for the learner in B. With `ignore`, nothing is terminated either."""
+    """The expert pairs of Algorithm 1, line 6 (obs, actions, next_obs, terminations). With absorbing states,
+    each termination's s' is s_abs, followed by the self-loop (s_abs, a_0, s_abs), as the learner's are in B."""
     obs, actions, next_obs, terminated = demos["obs"], demos["actions"], demos["next_obs"], demos["terminations"] > 0
     if termination != "absorbing":
         return dict(obs=obs, actions=actions, next_obs=next_obs, terminations=terminated & (termination == "paper"))
@@ -300,23 +291,20 @@ def expert_transitions(demos: dict[str, np.ndarray], termination: str) -> dict[s
 
 
 def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
-    """The observation as the networks read it: with absorbing states, without the indicator, which only says where
-    a net's output gives way to the absorbing state's own value (see `absorbing_parameter`). A copy, laid out as
-    with --termination paper, so that an env that never terminates trains bit for bit alike."""
+    """The observation as the networks read it: without the absorbing indicator (s_abs has parameters of its own);
+    a copy, laid out as without it, so that an env that never terminates trains bit for bit alike."""
     return obs[..., :-1].contiguous() if absorbing else obs
 
 
 def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
-    """The classifier's logit or the reward (mu, log sigma) at s_abs: s_abs is one state with one action, so these
-    are parameters of their own, which no real state, no generalisation across states and no gradient penalty
-    constrains (an indicator input shared with the real states, as in DAC, would tie them together)."""
+    """The classifier's logit or the reward (mu, log sigma) at s_abs: parameters of their own, which no real
+    state or gradient penalty constrains (docs/paper.md, "Where episodes end")."""
     return nn.Parameter(torch.zeros(shape)) if absorbing else None
 
 
 def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, absorbing_reward, gamma: float) -> torch.Tensor:
-    """V(s), with V(s_abs) = r(s_abs, a_0) / (1 - gamma) in place at s_abs: the exact value of a state that loops to
-    itself with one reward for ever, computed from that reward (R_phi's), never learned (a learned one lags far behind
-    R_phi). `absorbing_reward` None: no absorbing states."""
+    """V(s), with V(s_abs) = r(s_abs) / (1 - gamma) at s_abs: the exact value of a self-loop, computed from
+    its reward, never learned. `absorbing_reward` None: no absorbing states."""
     if absorbing_reward is None:
         return values
     return torch.where(obs[..., -1] == 1, absorbing_reward / (1.0 - gamma), values)
@@ -483,35 +471,22 @@ def classifier_loss(expert_logits: torch.Tensor, learner_logits: torch.Tensor) -
     return F.binary_cross_entropy_with_logits(logits, labels)
 
 
-def optimality_logits(
-    r: torch.Tensor, v: torch.Tensor, v_next: torch.Tensor, terminations: torch.Tensor, gamma: float, optimality: str
-) -> torch.Tensor:
-    """The logit of q(O=1 | r): r + gamma (1 - terminated) V(s') - V(s) (Eq. (10)) or r (Eq. (8)).
-    V is the learner's, and is held fixed here."""
-    if optimality == "reward":
-        return r
-    return r + gamma * (1.0 - terminations) * v_next.detach() - v.detach()
-
-
-def reward_loss(reward_net: RewardNet, obs, actions, p_logits, v, v_next, terminations, args) -> tuple[torch.Tensor, dict]:
-    """Algorithm 1, line 8, Eq. (11): mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r), lambda being
-    --var-coef; --mean-coef > 0 adds the mean penalty, mean_coef E[mu^2] (not in the paper: docs/paper.md).
-
-    r is a reparameterised sample of R_phi(s, a), so the KL's gradient reaches mu and sigma; Var(r) = sigma^2 in
-    closed form. The classifier's logits p and the values V are detached: only R_phi learns from this loss."""
+def reward_loss(reward_net: RewardNet, classifier: Classifier, value, obs, actions, next_obs, terminations, args):
+    """Algorithm 1, line 8, Eq. (11): mean KL(Bernoulli(q(O|r)) || Bernoulli(p(O|s,a))) + lambda Var(r) (--var-coef),
+    plus --mean-coef E[mu^2] (ours: docs/paper.md). r is a reparameterised sample of R_phi, so the KL reaches mu and
+    sigma, and Var(r) = sigma^2 in closed form; C_theta and the learner's V are held fixed. Returns loss, KL, Var, mu."""
+    with torch.no_grad():
+        p_logits, v, v_next = classifier(obs, actions), value(obs), value(next_obs)
     r, mu, sigma = reward_net.sample(obs, actions)
-    q_logits = optimality_logits(r, v, v_next, terminations, args.gamma, args.optimality)
-    kl = bernoulli_reverse_kl(q_logits, p_logits.detach()).mean()
-    var = sigma.pow(2).mean()
-    info = {"reverse_kl": kl, "reward_var": var, "q_mean": torch.sigmoid(q_logits).mean(), "mu": mu}
-    return kl + args.var_coef * var + args.mean_coef * mu.pow(2).mean(), info
+    # Eq. (10): q(O=1 | r) = sigmoid(r + gamma V(s') - V(s)); with --optimality reward, Eq. (8): q = sigmoid(r)
+    q_logits = r + args.gamma * (1.0 - terminations) * v_next - v if args.optimality == "advantage" else r
+    kl, var = bernoulli_reverse_kl(q_logits, p_logits).mean(), sigma.pow(2).mean()
+    return kl + args.var_coef * var + args.mean_coef * mu.pow(2).mean(), kl, var, mu
 
 
 def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner_obs, learner_actions) -> torch.Tensor:
-    """E[(||grad_x C_theta(x)|| - 1)^2] at x = eps x_E + (1 - eps) x_L, eps ~ U(0, 1) per pair (Gulrajani et al. 2017,
-    as DAC uses it): C_theta stays smooth between expert and learner pairs, its logits bounded, not free to grow.
-    Pairs with s_abs on either side are left out: s_abs is no point of the env's state space, and a path to it means
-    nothing."""
+    """DAC's E[(||grad C_theta(x)|| - 1)^2] at x = eps x_E + (1 - eps) x_L, eps ~ U(0, 1) a pair (Gulrajani
+    et al. 2017), leaving out the pairs with s_abs on either side (no point of the env's state space)."""
     eps = torch.rand(len(expert_obs), 1, device=expert_obs.device)
     obs = torch.lerp(learner_obs, expert_obs, eps).requires_grad_(True)
     actions = torch.lerp(learner_actions, expert_actions, eps).requires_grad_(True)
@@ -523,69 +498,28 @@ def gradient_penalty(classifier: Classifier, expert_obs, expert_actions, learner
     return (penalty * real).sum() / real.sum().clamp(min=1)
 
 
-def irl_update(
-    classifier: Classifier,
-    reward_net: RewardNet,
-    classifier_optimizer: torch.optim.Optimizer,
-    reward_optimizer: torch.optim.Optimizer,
-    value,
-    expert_batch: tuple[torch.Tensor, ...],
-    learner_batch: tuple[torch.Tensor, ...],
-    args,
-) -> dict[str, torch.Tensor]:
-    """Algorithm 1, lines 7-8 on one expert and one learner minibatch, each (s, a, s', terminated); `value` is the
-    learner's V. Returns the figures to log, as tensors (read once an iteration, not at every update)."""
-    e_obs, e_actions, e_next_obs, e_terminations = expert_batch
-    l_obs, l_actions, l_next_obs, l_terminations = learner_batch
-    # Algorithm 1, line 7: train C_theta to tell expert (1) from learner (0) pairs (Eq. (7))
-    expert_logits, learner_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
-    c_loss = classifier_loss(expert_logits, learner_logits)
-    gp = gradient_penalty(classifier, e_obs, e_actions, l_obs, l_actions) if args.grad_penalty > 0 else torch.zeros(())
-    classifier_optimizer.zero_grad(set_to_none=True)
-    (c_loss + args.grad_penalty * gp).backward()
-    classifier_optimizer.step()
+@torch.no_grad()
+def set_absorbing_reward(reward_net: RewardNet, classifier: Classifier, learner_mu, learner_obs, kind: str):
+    """R_phi's mean at s_abs after a reward step: `average`, the learner pairs' mean mu (those not at s_abs; masked,
+    not indexed, so that no update waits on the device); `classifier`, C_theta's logit there (Eq. (8) at s_abs);
+    `learned`, left to Eq. (11)."""
+    if reward_net.absorbing and kind == "average":
+        real = learner_obs[:, -1] == 0
+        reward_net.out_absorbing[0].copy_((learner_mu * real).sum() / real.sum().clamp(min=1))
+    elif reward_net.absorbing and kind == "classifier":
+        reward_net.out_absorbing[0].copy_(classifier.logit_absorbing)
 
-    # Algorithm 1, line 8: update R_phi by Eq. (11) on the expert and the learner pairs together
-    obs, actions = torch.cat([e_obs, l_obs]), torch.cat([e_actions, l_actions])
-    next_obs, terminations = torch.cat([e_next_obs, l_next_obs]), torch.cat([e_terminations, l_terminations])
-    with torch.no_grad():
-        p_logits = classifier(obs, actions)
-        v, v_next = value(obs), value(next_obs)
-    r_loss, info = reward_loss(reward_net, obs, actions, p_logits, v, v_next, terminations, args)
-    reward_optimizer.zero_grad(set_to_none=True)
-    r_loss.backward()
-    reward_optimizer.step()
 
-    mu, n_e = info["mu"].detach(), len(e_obs)
-    if reward_net.absorbing and args.absorbing_reward == "average":  # an end is worth the learner's average step
-        with torch.no_grad():  # over the learner pairs not at s_abs; masked, not indexed: no update waits on the device
-            real = l_obs[:, -1] == 0
-            reward_net.out_absorbing[0].copy_((mu[n_e:] * real).sum() / real.sum().clamp(min=1))
-    elif reward_net.absorbing and args.absorbing_reward == "classifier":  # Eq. (8) at s_abs: r* = C_theta's logit there
-        with torch.no_grad():
-            reward_net.out_absorbing[0].copy_(classifier.logit_absorbing)
-    return {
-        "losses/reward_loss": r_loss.detach(),
-        "irl/classifier_loss": c_loss.detach(),
-        "irl/grad_penalty": gp.detach(),
-        "irl/expert_accuracy": (expert_logits > 0).float().mean(),
-        "irl/learner_accuracy": (learner_logits < 0).float().mean(),
-        "irl/reverse_kl": info["reverse_kl"].detach(),
-        "irl/reward_mean": mu.mean(),
-        "irl/reward_mean_expert": mu[:n_e].mean(),
-        "irl/reward_mean_learner": mu[n_e:].mean(),
-        "irl/reward_var": info["reward_var"].detach(),
-        "irl/q_mean": info["q_mean"].detach(),
-        "irl/p_mean": torch.sigmoid(p_logits).mean(),
-        "irl/value_expert": v[:n_e].mean(),
-        "irl/value_learner": v[n_e:].mean(),
-        "learner_mu": mu[n_e:],
-    }
+def optimize(optimizer: torch.optim.Optimizer, loss: torch.Tensor):
+    """One gradient step of the optimizer's parameters on the loss."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
 
 
 def policy_batch(rb: ReplayBuffer, batch_size: int, absorbing: bool) -> tuple[torch.Tensor, ...]:
-    """A minibatch (s, a, s', terminated, true reward) from B for the policy update of Algorithm 1, line 9: with
-    absorbing states, without the self-loops at s_abs, which teach C_theta and R_phi only (V(s_abs) is computed)."""
+    """A minibatch (s, a, s', terminated, true reward) from B for Algorithm 1, line 9: without the self-loops at
+    s_abs, which teach C_theta and R_phi only (V(s_abs) is computed)."""
     batch = rb.sample(batch_size)
     if not absorbing:
         return batch
@@ -622,9 +556,8 @@ def alpha_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, target_entropy: 
 
 @torch.no_grad()
 def policy_reward(reward_net: RewardNet, classifier: Classifier, obs, actions, true_rewards, kind: str) -> torch.Tensor:
-    """The reward of Algorithm 1, line 9, recomputed at each update (R_phi and C_theta move): R_phi's mean (VLB-IRL);
-    C_theta's logit log D - log(1 - D), DAC's reward (Kostrikov et al. 2019), the ablation that asks what R_phi adds
-    to its own classifier; or the env's reward, this learner's ceiling."""
+    """The reward of Algorithm 1, line 9, recomputed at each update: R_phi's mean (VLB-IRL), C_theta's logit (DAC,
+    the ablation) or the env's (the ceiling)."""
     if kind == "reward":
         return reward_net(obs, actions)[0]
     return classifier(obs, actions) if kind == "classifier" else true_rewards
@@ -678,27 +611,21 @@ def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarr
 
 
 def load_reward_net(path: str, args: Args, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
-    """R_phi of --reward-checkpoint (a VLB-IRL run's best.pt or final.pt), frozen."""
+    """R_phi of --reward-checkpoint (a VLB-IRL run's best.pt or final.pt), frozen; one line and exit 2 if it is none."""
     if not os.path.exists(path):
-        raise ValueError(f"--reward-checkpoint {path} does not exist; give the best.pt of a VLB-IRL run (runs/.../best.pt)")
+        fail(f"--reward-checkpoint {path} does not exist; give the best.pt of a VLB-IRL run (runs/.../best.pt)")
     try:
         ckpt = torch.load(path, map_location=device, weights_only=True)
     except Exception as e:
-        raise ValueError(
-            f"--reward-checkpoint {path} is not a torch checkpoint ({type(e).__name__}); give a run's best.pt"
-        ) from None
+        fail(f"--reward-checkpoint {path} is not a torch checkpoint ({type(e).__name__}); give a run's best.pt")
     if not isinstance(ckpt, dict) or not {"reward_net", "args"} <= set(ckpt):
-        raise ValueError(f"--reward-checkpoint {path} holds no reward_net and args: give a VLB-IRL run's best.pt or final.pt")
-    state, run_args = ckpt["reward_net"], ckpt["args"]
-    if run_args["env_id"] != args.env_id:
-        raise ValueError(f"--reward-checkpoint {path} holds a reward learned on {run_args['env_id']}, not on {args.env_id}")
-    if run_args.get("termination", "paper") != args.termination:
-        raise ValueError(
-            f"--reward-checkpoint {path} was learned with --termination {run_args.get('termination', 'paper')}; "
-            f"train on it with the same --termination (not {args.termination})"
-        )
-    reward_net = RewardNet(obs_dim, act_dim, tuple(run_args["irl_hidden_sizes"]), args.termination == "absorbing").to(device)
-    reward_net.load_state_dict(state)
+        fail(f"--reward-checkpoint {path} holds no reward_net and args: give a VLB-IRL run's best.pt or final.pt")
+    if (env_id := ckpt["args"]["env_id"]) != args.env_id:
+        fail(f"--reward-checkpoint {path} holds a reward learned on {env_id}, not on {args.env_id}")
+    if (termination := ckpt["args"]["termination"]) != args.termination:
+        fail(f"--reward-checkpoint {path} was learned with --termination {termination}: train on it with the same")
+    reward_net = RewardNet(obs_dim, act_dim, tuple(ckpt["args"]["irl_hidden_sizes"]), termination == "absorbing").to(device)
+    reward_net.load_state_dict(ckpt["reward_net"])
     return reward_net.requires_grad_(False)
 
 
@@ -706,20 +633,8 @@ def load_reward_net(path: str, args: Args, obs_dim: int, act_dim: int, device: t
 # Demonstrations and evaluation
 # ---------------------------------------------------------------------------------------------------------------
 
-DEMO_KEYS = (  # and next_obs, or in the compact layout final_obs (experts/README.md, "Demonstration files")
-    "obs",
-    "actions",
-    "rewards",
-    "terminations",
-    "truncations",
-    "episode_returns",
-    "episode_lengths",
-    "episode_seeds",
-)
-
-
-class DemoError(ValueError):
-    """A demonstration file that is missing, unreadable or does not fit the environment."""
+# and next_obs, or in the compact layout final_obs (experts/README.md, "Demonstration files")
+DEMO_KEYS = "obs actions rewards terminations truncations episode_returns episode_lengths episode_seeds".split()
 
 
 def expand_next_obs(obs: np.ndarray, final_obs: np.ndarray, lengths: np.ndarray) -> np.ndarray:
@@ -731,10 +646,11 @@ def expand_next_obs(obs: np.ndarray, final_obs: np.ndarray, lengths: np.ndarray)
 
 
 def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None) -> dict[str, np.ndarray]:
-    """Read and check a demonstration file of collect_experts.py; keep its first `num_episodes` episodes."""
+    """Read and check a demonstration file of collect_experts.py (one line and exit 2 if it is unfit); keep its first
+    `num_episodes` episodes."""
     env_id = env.spec.id if env.spec else "ENV"
     if not os.path.exists(path):
-        raise DemoError(
+        fail(
             f"no demonstrations at {path}: give --expert-data PATH, or make them with "
             f"`python collect_experts.py --env-id {env_id} --algo sac --output {path}`"
         )
@@ -742,30 +658,30 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
         with np.load(path, allow_pickle=False) as f:
             data = {k: f[k] for k in f.files}
     except Exception as e:
-        raise DemoError(f"{path} is not a readable demonstration file (.npz of collect_experts.py): {e}") from None
+        fail(f"{path} is not a readable demonstration file (.npz of collect_experts.py): {e}")
     missing = [k for k in DEMO_KEYS if k not in data] + ([] if {"next_obs", "final_obs"} & set(data) else ["next_obs"])
     if missing:
-        raise DemoError(f"{path} is not a demonstration file of collect_experts.py: it lacks {', '.join(missing)}")
+        fail(f"{path} is not a demonstration file of collect_experts.py: it lacks {', '.join(missing)}")
     obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
     if data["obs"].shape[1:] != obs_shape or data["actions"].shape[1:] != act_shape:
-        raise DemoError(
+        fail(
             f"{path} holds observations of shape {data['obs'].shape[1:]} and actions of shape {data['actions'].shape[1:]}, "
             f"but {env_id} has observations of shape {obs_shape} and actions of shape {act_shape}; "
             f"use the demonstrations of this env (--expert-data) or its --env-id"
         )
     recorded = json.loads(str(data["meta"])).get("env_id") if "meta" in data else None
     if recorded and recorded != env_id:
-        raise DemoError(f"{path} holds demonstrations of {recorded}, not of {env_id}: give {env_id}'s or --env-id {recorded}")
+        fail(f"{path} holds demonstrations of {recorded}, not of {env_id}: give {env_id}'s or --env-id {recorded}")
     lengths = data["episode_lengths"]
     if lengths.sum() != len(data["obs"]):
-        raise DemoError(f"{path} is inconsistent: episode_lengths add up to {lengths.sum()}, not {len(data['obs'])} rows")
+        fail(f"{path} is inconsistent: episode_lengths add up to {lengths.sum()}, not {len(data['obs'])} rows")
     if "next_obs" not in data:
         if data["final_obs"].shape != (len(lengths), *obs_shape):
-            raise DemoError(f"{path} is inconsistent: final_obs has shape {data['final_obs'].shape}, not one row per episode")
+            fail(f"{path} is inconsistent: final_obs has shape {data['final_obs'].shape}, not one row per episode")
         data["next_obs"] = expand_next_obs(data["obs"], data["final_obs"], lengths)
     if num_episodes is not None:
         if not 1 <= num_episodes <= len(lengths):
-            raise DemoError(f"--num-expert-episodes {num_episodes}: {path} holds {len(lengths)} episodes")
+            fail(f"--num-expert-episodes {num_episodes}: {path} holds {len(lengths)} episodes")
         rows = int(lengths[:num_episodes].sum())  # the run's demonstrations: the first episodes alone
         for k in ("obs", "actions", "next_obs", "rewards", "terminations", "truncations"):
             data[k] = data[k][:rows]
@@ -776,10 +692,8 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
 
 
 def evaluation_seeds(demo_seeds: np.ndarray, args: Args) -> tuple[list[int], list[int], list[int]]:
-    """Reset seeds of the final evaluation (the demonstrations' starts, so that ILE compares the same starts, then fresh
-    seeds), of the periodic evaluation that picks the best checkpoint (the seeds after those: never a final start,
-    so the final figure is not the selection's), and of the periodic ILE (demonstration starts; logged, never used
-    to select)."""
+    """Reset seeds of the final evaluation (the demonstrations' starts first), of the periodic evaluation
+    that picks best.pt (never a final start) and of the periodic ILE (demonstration starts; docs/metrics.md)."""
     demo_seeds = [int(s) for s in demo_seeds]
     final = demo_seeds[: args.final_eval_episodes]
     fresh = max(demo_seeds) + 1
@@ -790,10 +704,9 @@ def evaluation_seeds(demo_seeds: np.ndarray, args: Args) -> tuple[list[int], lis
 
 @torch.no_grad()
 def episode_returns(env_id: str, seeds: list[int], act, absorbing: bool = False, video_folder: str | None = None):
-    """True undiscounted return of one episode from each reset seed (the action space seeded by it too), with the
-    actions act(obs, env), the episode's task success (Assistive Gym's info["task_success"] at its last step, NaN for
-    an env that reports none) and the episodes' transitions (obs, actions, true rewards). With a video folder, the
-    first episode is recorded."""
+    """True return of one episode from each reset seed (its action space seeded by it too) with the actions
+    act(obs, env), its task success (Assistive Gym's info["task_success"] at its end, NaN where none) and the
+    episodes' (obs, actions, rewards); with a video folder, the first is recorded."""
     env = make_base_env(env_id, render_mode="rgb_array" if video_folder else None)
     if video_folder:
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
@@ -821,13 +734,8 @@ def episode_returns(env_id: str, seeds: list[int], act, absorbing: bool = False,
 def evaluate(actor: Actor, env_id: str, seeds: list[int], absorbing: bool = False, video_folder: str | None = None):
     """True return, task success and transitions of the deterministic policy, one episode from each reset seed."""
     device = actor.action_scale.device
-    return episode_returns(
-        env_id,
-        seeds,
-        lambda obs, env: actor(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy(),
-        absorbing,
-        video_folder,
-    )
+    act = lambda obs, env: actor(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()  # noqa: E731
+    return episode_returns(env_id, seeds, act, absorbing, video_folder)
 
 
 def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool = False):
@@ -837,8 +745,8 @@ def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool = False
 
 
 def new_run_dir(args: Args) -> tuple[str, str]:
-    """A fresh runs/{env}__{exp}__{seed}__{time} folder, never an existing one: made, not looked for first, so that
-    two runs started in the same second (a grid's, a test runner's) get a folder each."""
+    """A new runs/{env}__{exp}__{seed}__{time} folder: made, not looked for, so that runs started in one second
+    get one each."""
     stamp = int(time.time())
     while True:
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}"
@@ -851,9 +759,8 @@ def new_run_dir(args: Args) -> tuple[str, str]:
 
 
 class Progress:
-    """A line on the terminal every `every` seconds from the loop's first second: step, SPS and the ETA at the rate of
-    the last minute (none in the random phase, whose rate says nothing of training's, nor for half a minute after it),
-    the last episode's return and the last evaluation; silent where stdout is not a terminal (tests, nohup, logs)."""
+    """A line on a terminal every `every` seconds, the first after one (none in tests, nohup or logs): step, SPS
+    and ETA at the last minute's rate of training (none before), the last episode's return and evaluation."""
 
     def __init__(self, total: int, step: int, every: float, updates_from: int):
         self.total, self.every, self.updates_from, self.enabled = total, every, updates_from, sys.stdout.isatty() and every > 0
@@ -885,9 +792,8 @@ def fail(message: str):
 
 
 def exit_quietly_on_ctrl_c(stopped: Callable[[], str]):
-    """Ctrl-C prints one line, stopped(), and exits with status 130, instead of a traceback; a second Ctrl-C while it
-    exits is ignored. Left alone where SIGINT is ignored (a job a shell started in the background, which a Ctrl-C at
-    the terminal is not meant to stop)."""
+    """Ctrl-C prints stopped() and exits 130, without a traceback (a second Ctrl-C is ignored); left alone
+    where SIGINT is ignored (a background job of a shell)."""
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         return
 
@@ -900,8 +806,8 @@ def exit_quietly_on_ctrl_c(stopped: Callable[[], str]):
 
 
 def stop_on_sigterm() -> Callable[[], bool]:
-    """SIGTERM (`timeout`, Slurm at a job's time limit or on preemption) asks the run to stop: the returned flag is read
-    at the start of each iteration, where the run writes resume.pt and exits with one line (see the loop)."""
+    """SIGTERM (`timeout`, Slurm) asks the run to stop: the loop reads the flag at each iteration's start,
+    writes resume.pt and exits with one line."""
     received = []
     signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
     return lambda: bool(received)
@@ -913,35 +819,23 @@ def stop_on_sigterm() -> Callable[[], bool]:
 
 
 def provenance() -> dict:
-    """The code and libraries that made a result: the git commit of this script (and whether the checkout had
-    uncommitted changes) and the versions of Python and the libraries."""
-    import importlib.metadata
-
-    import mujoco  # only its version is needed here
-
-    def git(*cmd: str) -> str | None:
-        try:
-            proc = subprocess.run(
-                ["git", *cmd], cwd=os.path.dirname(os.path.abspath(__file__)), capture_output=True, text=True
-            )
-        except OSError:
-            return None
-        return proc.stdout.strip() if proc.returncode == 0 else None
-
-    commit = git("rev-parse", "HEAD")
-    versions = dict(python=platform.python_version(), numpy=np.__version__, torch=str(torch.__version__))
-    versions.update(gymnasium=gym.__version__, mujoco=mujoco.__version__)
-    cpu = platform.processor() or platform.machine()  # a seed's run repeats exactly on the same CPU model, not another
+    """What made a result: this script's git commit (and whether its checkout had uncommitted changes), the CPU (a seed
+    repeats exactly only on one CPU model) and the versions of Python and of the libraries installed."""
+    git = ["git", "-C", os.path.dirname(os.path.abspath(__file__))]
+    try:
+        commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip() or None
+        dirty = bool(subprocess.run([*git, "status", "--porcelain", "-uno"], capture_output=True, text=True).stdout)
+    except OSError:  # no git
+        commit = None
+    versions = {"python": platform.python_version()}
+    for package in ("numpy", "torch", "gymnasium", "mujoco", "gym", "pybullet", "assistive_gym"):
+        with contextlib.suppress(importlib.metadata.PackageNotFoundError):
+            versions[package] = importlib.metadata.version(package)
+    cpu = platform.processor() or platform.machine()
     if os.path.exists("/proc/cpuinfo"):
         with open("/proc/cpuinfo") as f:
             cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
-    versions.update(cpu=cpu)
-    for package in ("gym", "pybullet", "assistive_gym"):  # Assistive Gym's, where installed
-        try:
-            versions[package] = importlib.metadata.version(package)
-        except importlib.metadata.PackageNotFoundError:
-            pass
-    return {"git_commit": commit, "git_dirty": bool(git("status", "--porcelain", "-uno")) if commit else None, **versions}
+    return {"git_commit": commit, "git_dirty": dirty if commit else None, **versions, "cpu": cpu}
 
 
 def save_atomic(state: dict, path: str):
@@ -951,24 +845,16 @@ def save_atomic(state: dict, path: str):
 
 
 def rng_state(action_space: gym.Space) -> dict:
-    """Every random stream of the run: torch's, numpy's, Python's and the action space's (random-phase actions)."""
-    np_state = np.random.get_state()
-    return {
-        "torch": torch.get_rng_state(),
-        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-        "numpy": torch.from_numpy(np_state[1].astype(np.int64)),
-        "numpy_pos": int(np_state[2]),
-        "python": list(random.getstate()[1]),
-        "action_space": json.dumps(action_space.np_random.bit_generator.state),
-    }
+    """The random streams that the run draws from: torch's, and the action space's (the random phase's actions)."""
+    cuda = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []
+    space = json.dumps(action_space.np_random.bit_generator.state)
+    return {"torch": torch.get_rng_state(), "cuda": cuda, "action_space": space}
 
 
 def set_rng_state(state: dict, action_space: gym.Space):
     torch.set_rng_state(state["torch"])
     if state["cuda"] and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
-    np.random.set_state(("MT19937", state["numpy"].numpy().astype(np.uint32), state["numpy_pos"]))
-    random.setstate((3, tuple(state["python"]), None))
     action_space.np_random.bit_generator.state = json.loads(state["action_space"])
 
 
@@ -977,8 +863,7 @@ RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "save_model", "prog
 
 
 def resumed_args(cli: Args) -> tuple[Args, dict]:
-    """The stopped run's Args and resume.pt, with the command line's flags on top of them (only RESUMABLE ones may
-    differ from the run's)."""
+    """The stopped run's Args and resume.pt, with the command line's RESUMABLE flags on top."""
     path = os.path.join(cli.resume, "resume.pt")
     if not os.path.exists(path):
         fail(f"--resume {cli.resume} holds no resume.pt; give the folder of a run of this script (runs/...)")
@@ -1019,10 +904,10 @@ if __name__ == "__main__":
     sigterm = stop_on_sigterm()
     if small := [f"--{k.replace('_', '-')} {getattr(args, k)}" for k in POSITIVE if min(np.atleast_1d(getattr(args, k))) < 1]:
         fail(f"{', '.join(small)}: each must be at least 1")
+    if args.irl_warmup < 0:
+        fail(f"--irl-warmup {args.irl_warmup} must be at least 0")
     if not 0 <= args.learning_starts < args.total_timesteps:
         fail(f"--learning-starts {args.learning_starts} must be at least 0 and below --total-timesteps {args.total_timesteps}")
-    random.seed(args.seed)
-    np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.torch_threads)
@@ -1041,10 +926,7 @@ if __name__ == "__main__":
         fail(f"{args.env_id} has a {type(env.action_space).__name__} action space; SAC needs a Box: use vlbirl_ppo.py")
     if args.env_id.endswith("-v4") and "mujoco" in str(env.spec.entry_point):
         print(f"note: {args.env_id}, not the newer -v5: gymnasium's v4 MuJoCo envs are the closest to the paper's v3")
-    try:
-        demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
-    except DemoError as e:
-        fail(str(e))
+    demos = load_demonstrations(args.expert_data, env, args.num_expert_episodes)
     absorbing = args.termination == "absorbing"
     if absorbing:  # every observation gets the absorbing indicator, the demonstrations' too
         env = AbsorbingIndicator(env)
@@ -1053,24 +935,16 @@ if __name__ == "__main__":
         fail(f"--capture-video works with gymnasium envs only, not the Assistive Gym env {args.env_id}")
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
     if args.reward_checkpoint:
-        try:
-            frozen_reward = load_reward_net(args.reward_checkpoint, args, obs_dim, act_dim, device)
-        except ValueError as e:
-            fail(str(e))
-        args.irl_hidden_sizes = frozen_reward.hidden  # the checkpoint's, so that this run's own checkpoints reload
-    if args.capture_video:
-        try:
-            import moviepy  # noqa: F401  (gymnasium's RecordVideo writes through it)
-        except ImportError:
-            fail("--capture-video needs moviepy: `pip install moviepy`")
-    if args.track:
-        try:
-            import wandb
-        except ImportError:
-            fail("--track needs wandb: `pip install wandb`")
+        reward_net = load_reward_net(args.reward_checkpoint, args, obs_dim, act_dim, device)
+        args.irl_hidden_sizes = reward_net.hidden  # the checkpoint's, so that this run's own checkpoints reload
+    for flag, package in (("capture_video", "moviepy"), ("track", "wandb")):  # RecordVideo writes through moviepy
+        if getattr(args, flag) and importlib.util.find_spec(package) is None:
+            fail(f"--{flag.replace('_', '-')} needs {package}: `pip install {package}`")
 
     run_name, run_dir = (os.path.basename(os.path.normpath(args.resume)), args.resume) if resume else new_run_dir(args)
     if args.track:
+        import wandb
+
         tracked = dict(project=args.wandb_project_name, entity=args.wandb_entity, name=run_name, config=vars(args))
         wandb.init(**tracked, sync_tensorboard=True, save_code=True)
     # on resume, TensorBoard drops what the stopped run logged after its resume.pt, and goes on from there
@@ -1095,21 +969,14 @@ if __name__ == "__main__":
     rows = args.total_timesteps * (2 if absorbing else 1)  # with absorbing states, up to one self-loop row per step
     rb = ReplayBuffer(min(args.buffer_size, rows), obs_dim, act_dim, device)
     classifier = Classifier(obs_dim, act_dim, args.irl_hidden_sizes, absorbing).to(device)
-    if args.reward_checkpoint:
-        reward_net = frozen_reward
-    else:
+    if not args.reward_checkpoint:
         reward_net = RewardNet(obs_dim, act_dim, args.irl_hidden_sizes, absorbing).to(device)
 
     classifier_optimizer = torch.optim.Adam(classifier.parameters(), lr=args.classifier_lr)
     reward_optimizer = torch.optim.Adam(reward_net.parameters(), lr=args.reward_lr)
     nets = dict(actor=actor, qf=qf, qf_target=qf_target, classifier=classifier, reward_net=reward_net)
-    optimizers = dict(
-        actor_optimizer=actor_optimizer,
-        qf_optimizer=qf_optimizer,
-        alpha_optimizer=alpha_optimizer,
-        classifier_optimizer=classifier_optimizer,
-        reward_optimizer=reward_optimizer,
-    )
+    optimizers = dict(actor_optimizer=actor_optimizer, qf_optimizer=qf_optimizer, alpha_optimizer=alpha_optimizer)
+    optimizers.update(classifier_optimizer=classifier_optimizer, reward_optimizer=reward_optimizer)
     resumable = {**nets, **optimizers}  # what resume.pt saves and --resume loads, by name
 
     expert_data = expert_transitions(demos, args.termination)
@@ -1150,8 +1017,7 @@ if __name__ == "__main__":
         set_rng_state(resume["rng"], env.action_space)
         next_eval, wall_time_before = resume["next_eval"], resume["wall_time_s"]
         resumed_at = [*resume["resumed_at"], global_step]
-        # and the commit that goes on from there (resume.pt files written before 2026-12-17 have no list)
-        resumed_provenance = [*resume.get("resumed_provenance", []), provenance()]
+        resumed_provenance = [*resume["resumed_provenance"], provenance()]  # and the commit that goes on from there
         for name in ("summary.json", "final.pt"):  # a finished run taken on: its first end is kept, not overwritten
             stem, ext = os.path.splitext(os.path.join(run_dir, name))
             if os.path.exists(stem + ext):
@@ -1210,27 +1076,27 @@ if __name__ == "__main__":
         if global_step < args.learning_starts:
             continue
 
+        first = global_step - args.rollout_steps < max(args.learning_starts, 1)  # the first iteration: R_phi's warm-up
         if args.reward_checkpoint:  # reward transfer: R_phi is frozen, and Algorithm 1, lines 5-8 are left out
             l_obs, l_actions, _, _, l_true_rewards = rb.sample(args.irl_batch_size)
-            irl_info = {"learner_mu": reward_net(l_obs, l_actions)[0]}
-        else:
-            for _ in range(args.irl_updates):
-                # Algorithm 1, line 5: a random minibatch of learner pairs from B
-                l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
-                # Algorithm 1, line 6: a random minibatch of expert pairs
-                idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
-                e_obs, e_actions, e_next_obs, e_terminations = (expert[k][idx] for k in expert_data)
-                # Algorithm 1, lines 7-8: a classifier step and a reward step
-                irl_info = irl_update(
-                    classifier,
-                    reward_net,
-                    classifier_optimizer,
-                    reward_optimizer,
-                    value,
-                    (e_obs, e_actions, e_next_obs, e_terminations),
-                    (l_obs, l_actions, l_next_obs, l_terminations),
-                    args,
-                )
+            l_mu = reward_net(l_obs, l_actions)[0]
+        for _ in range(0 if args.reward_checkpoint else args.irl_updates + (args.irl_warmup if first else 0)):
+            # Algorithm 1, line 5: a random minibatch of learner pairs from B
+            l_obs, l_actions, l_next_obs, l_terminations, l_true_rewards = rb.sample(args.irl_batch_size)
+            # Algorithm 1, line 6: a random minibatch of expert pairs
+            idx = torch.randint(0, num_expert, (args.irl_batch_size,), device=device)
+            e_obs, e_actions, e_next_obs, e_terminations = (expert[k][idx] for k in expert_data)
+            # Algorithm 1, line 7: C_theta learns to tell expert (1) from learner (0) pairs, Eq. (7)
+            e_logits, l_logits = classifier(e_obs, e_actions), classifier(l_obs, l_actions)
+            gp = gradient_penalty(classifier, e_obs, e_actions, l_obs, l_actions) if args.grad_penalty > 0 else torch.zeros(())
+            c_loss = classifier_loss(e_logits, l_logits)
+            optimize(classifier_optimizer, c_loss + args.grad_penalty * gp)
+            # Algorithm 1, line 8: R_phi learns by Eq. (11) on the expert and the learner pairs together
+            pairs = ((e_obs, l_obs), (e_actions, l_actions), (e_next_obs, l_next_obs), (e_terminations, l_terminations))
+            r_loss, kl, var, mu = reward_loss(reward_net, classifier, value, *(torch.cat(x) for x in pairs), args)
+            optimize(reward_optimizer, r_loss)
+            l_mu = mu.detach()[len(e_obs) :]
+            set_absorbing_reward(reward_net, classifier, l_mu, l_obs, args.absorbing_reward)
 
         # Algorithm 1, line 9: update pi_psi by SAC on the learned reward, recomputed from R_phi at each step
         for _ in range(args.gradient_steps):
@@ -1240,27 +1106,25 @@ if __name__ == "__main__":
             target_nets = (reward_net, classifier, actor, qf_target)
             target_q = sac_target(target_nets, alpha, b_obs, b_actions, b_next_obs, b_terminations, b_true, args)
             qf_loss = sac_critic_loss(qf, b_obs, b_actions, target_q)
-            qf_optimizer.zero_grad(set_to_none=True)
-            qf_loss.backward()
-            qf_optimizer.step()
+            optimize(qf_optimizer, qf_loss)
             actor_loss, log_prob = sac_actor_loss(actor, qf, b_obs, alpha)
-            actor_optimizer.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            actor_optimizer.step()
+            optimize(actor_optimizer, actor_loss)
             if args.autotune:
                 a_loss = alpha_loss(log_alpha, log_prob, target_entropy)
-                alpha_optimizer.zero_grad(set_to_none=True)
-                a_loss.backward()
-                alpha_optimizer.step()
+                optimize(alpha_optimizer, a_loss)
             with torch.no_grad():
                 for target, param in zip(targets, online, strict=True):  # Polyak: target += tau (param - target)
                     target.lerp_(param, args.tau)
 
         # once an iteration: the last updates' figures
         progress(global_step)
-        metrics = {k: float(v) for k, v in irl_info.items() if k != "learner_mu"}
-        metrics["irl/reward_true_corr"] = correlation(irl_info["learner_mu"].cpu().numpy(), l_true_rewards.cpu().numpy())
+        metrics = {"irl/reward_true_corr": correlation(l_mu.cpu().numpy(), l_true_rewards.cpu().numpy())}
         metrics["irl/learner_episode_length"] = np.mean(episode_lengths) if episode_lengths else math.nan
+        if not args.reward_checkpoint:  # the last IRL update's
+            irl = dict(classifier_loss=c_loss, grad_penalty=gp, reverse_kl=kl, reward_var=var, reward_mean_learner=l_mu.mean())
+            irl.update(expert_accuracy=(e_logits > 0).float().mean(), learner_accuracy=(l_logits < 0).float().mean())
+            metrics |= {f"irl/{k}": v.item() for k, v in irl.items()}
+            metrics |= {"losses/reward_loss": r_loss.item(), "irl/reward_mean_expert": mu[: len(e_obs)].mean().item()}
         if absorbing:  # what R_phi, C_theta and V make of s_abs
             with torch.no_grad():
                 s_a = (s_abs[None], torch.as_tensor(a_0, device=device)[None])
@@ -1283,18 +1147,11 @@ if __name__ == "__main__":
             writer.add_scalar("eval/ile", ile(evaluate(actor, args.env_id, ile_seeds, absorbing)[0]), global_step)
             if not np.isnan(successes).all():
                 writer.add_scalar("eval/task_success", successes.mean(), global_step)
-            accuracy = (
-                ""
-                if args.reward_checkpoint
-                else "  classifier acc E/L {:.2f}/{:.2f}".format(
-                    metrics["irl/expert_accuracy"], metrics["irl/learner_accuracy"]
-                )
-            )
-            print(
-                f"step {global_step:>8d}  eval return {returns.mean():9.2f} +- {returns.std():7.2f}  "
-                f"SPS {metrics['charts/SPS']:5.0f}{accuracy}  reward-true corr {metrics['irl/reward_true_corr']:+.2f}",
-                flush=True,
-            )
+            line = f"step {global_step:>8d}  eval return {returns.mean():9.2f} +- {returns.std():7.2f}  "
+            line += f"SPS {metrics['charts/SPS']:5.0f}"
+            if not args.reward_checkpoint:
+                line += f"  classifier acc E/L {metrics['irl/expert_accuracy']:.2f}/{metrics['irl/learner_accuracy']:.2f}"
+            print(f"{line}  reward-true corr {metrics['irl/reward_true_corr']:+.2f}", flush=True)
             if returns.mean() > best_return:  # the paper keeps each seed's best-return model
                 best_return = float(returns.mean())
                 best = {**checkpoint(global_step), "eval_return": best_return}
@@ -1318,33 +1175,18 @@ if __name__ == "__main__":
     reward_net.load_state_dict(best["reward_net"])
     agreement = reward_agreement(reward_net, [demos, random_transitions, learner_transitions], device)
     expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())
-    summary = {
-        "env_id": args.env_id,
-        "seed": args.seed,
-        "total_timesteps": args.total_timesteps,
-        "eval_return_mean": float(returns.mean()),
-        "eval_return_std": float(returns.std()),
-        "best_eval_return": best_return,
-        "best_step": best["global_step"],
-        "expert_return_mean": expert_mean,
-        "expert_return_std": float(expert_returns.std()),
-        "random_return_mean": random_mean,
-        "normalized_score": (float(returns.mean()) - random_mean) / (expert_mean - random_mean)
-        if expert_mean != random_mean
-        else math.nan,  # undefined where the expert does no better than random actions
-        "ile": ile(returns),
-        "ile_episodes": min(len(returns), len(expert_returns)),
-        "final_eval_episodes": len(returns),
-        **agreement,
-        # Assistive Gym's goal: the share of final-evaluation episodes that reached it (None: the env reports none)
-        "task_success_mean": None if np.isnan(successes).all() else float(successes.mean()),
-        "sps": sps,
-        "wall_time_s": time.time() - start_time,
-        "resumed_at": resumed_at,
-        "resumed_provenance": resumed_provenance,
-        "provenance": run_provenance,
-        "args": asdict(args),
-    }
+    mean, normalized = float(returns.mean()), math.nan  # the normalized score: undefined without an expert
+    if expert_mean != random_mean:
+        normalized = (mean - random_mean) / (expert_mean - random_mean)
+    summary = dict(env_id=args.env_id, seed=args.seed, total_timesteps=args.total_timesteps, eval_return_mean=mean)
+    summary.update(eval_return_std=float(returns.std()), best_eval_return=best_return, best_step=best["global_step"])
+    summary.update(expert_return_mean=expert_mean, expert_return_std=float(expert_returns.std()))
+    summary.update(random_return_mean=random_mean, normalized_score=normalized, ile=ile(returns))
+    summary.update(ile_episodes=min(len(returns), len(expert_returns)), final_eval_episodes=len(returns), **agreement)
+    # Assistive Gym's goal: the share of final-evaluation episodes that reached it (None: the env reports none)
+    summary.update(task_success_mean=None if np.isnan(successes).all() else float(successes.mean()))
+    summary.update(sps=sps, wall_time_s=time.time() - start_time, resumed_at=resumed_at, resumed_provenance=resumed_provenance)
+    summary.update(provenance=run_provenance, args=asdict(args))
     with open(os.path.join(run_dir, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
     writer.close()
@@ -1354,8 +1196,5 @@ if __name__ == "__main__":
         if key != "args":
             print(f"{key}: {val:.4g}" if isinstance(val, float) else f"{key}: {val}")
     if expert_mean <= random_mean:  # no expert: the normalized score and the ILE measure nothing
-        print(
-            f"warning: the demonstrations' return {expert_mean:.4g} is not above random actions' {random_mean:.4g}: "
-            "the normalized score and the ILE say nothing; are they an expert's?",
-            file=sys.stderr,
-        )
+        warning = f"the demonstrations' return {expert_mean:.4g} is not above random actions' {random_mean:.4g}"
+        print(f"warning: {warning}: the normalized score and the ILE say nothing; are they an expert's?", file=sys.stderr)

@@ -270,9 +270,6 @@ if __name__ == "__main__":
     unknown = sorted(set(args.methods) - set(METHODS))
     if unknown:
         sys.exit(f"error: unknown --methods {' '.join(unknown)}; choose from {' '.join(METHODS)}")
-    no_flag = [e for e in args.envs if script_for(e) == "vlbirl_ppo.py" and {"dac", "oracle"} & set(args.methods)]
-    if no_flag:  # --policy-reward classifier / env are the off-policy scripts' (TD3, SAC); PPO learns from R_phi only
-        sys.exit(f"error: --methods dac and oracle have no PPO version; run them without {' '.join(no_flag)}")
     missing = [e for e in args.envs if args.steps is None and e not in BUDGETS[args.budget]]
     if missing:
         sys.exit(f"error: no {args.budget} budget for {' '.join(missing)}; give --steps")

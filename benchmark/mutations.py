@@ -23,25 +23,26 @@ import tempfile
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # fmt: off
 IRL_CORE = [
-    ("advantage sign", "return r + gamma * (1.0 - terminations) * v_next.detach() - v.detach()", "return r + gamma * (1.0 - terminations) * v_next.detach() + v.detach()"),
-    ("no discount in q", "return r + gamma * (1.0 - terminations) * v_next.detach() - v.detach()", "return r + (1.0 - terminations) * v_next.detach() - v.detach()"),
+    ("advantage sign", 'q_logits = r + args.gamma * (1.0 - terminations) * v_next - v if args.optimality == "advantage" else r', 'q_logits = r + args.gamma * (1.0 - terminations) * v_next + v if args.optimality == "advantage" else r'),
+    ("no discount in q", 'q_logits = r + args.gamma * (1.0 - terminations) * v_next - v if args.optimality == "advantage" else r', 'q_logits = r + (1.0 - terminations) * v_next - v if args.optimality == "advantage" else r'),
     ("classifier labels swapped", "labels = torch.cat([torch.ones_like(expert_logits), torch.zeros_like(learner_logits)])", "labels = torch.cat([torch.zeros_like(expert_logits), torch.ones_like(learner_logits)])"),
     ("forward KL", "return q * (log_q - log_p) + (1.0 - q) * (log_1mq - log_1mp)", "p = torch.sigmoid(p_logits)\n    return p * (log_p - log_q) + (1.0 - p) * (log_1mp - log_1mq)"),
     ("V(s_abs) no 1/(1-gamma)", "absorbing_reward / (1.0 - gamma)", "absorbing_reward"),
-    ("var penalty off", "return kl + args.var_coef * var + args.mean_coef * mu.pow(2).mean(), info", "return kl + args.mean_coef * mu.pow(2).mean(), info"),
-    ("mean penalty (E[mu])^2", "return kl + args.var_coef * var + args.mean_coef * mu.pow(2).mean(), info", "return kl + args.var_coef * var + args.mean_coef * mu.mean().pow(2), info"),
-    ("variance not sigma^2", "var = sigma.pow(2).mean()", "var = sigma.mean()"),
-    ("average: s_abs rows counted", "reward_net.out_absorbing[0].copy_((mu[n_e:] * real).sum() / real.sum().clamp(min=1))", "reward_net.out_absorbing[0].copy_(mu[n_e:].mean())"),
+    ("var penalty off", "return kl + args.var_coef * var + args.mean_coef * mu.pow(2).mean(), kl, var, mu", "return kl + args.mean_coef * mu.pow(2).mean(), kl, var, mu"),
+    ("mean penalty (E[mu])^2", "return kl + args.var_coef * var + args.mean_coef * mu.pow(2).mean(), kl, var, mu", "return kl + args.var_coef * var + args.mean_coef * mu.mean().pow(2), kl, var, mu"),
+    ("variance not sigma^2", "kl, var = bernoulli_reverse_kl(q_logits, p_logits).mean(), sigma.pow(2).mean()", "kl, var = bernoulli_reverse_kl(q_logits, p_logits).mean(), sigma.mean()"),
+    ("average: s_abs rows counted", "reward_net.out_absorbing[0].copy_((learner_mu * real).sum() / real.sum().clamp(min=1))", "reward_net.out_absorbing[0].copy_(learner_mu.mean())"),
     ("self-loop index off by one", "ends = np.flatnonzero(terminated) + 1", "ends = np.flatnonzero(terminated)"),
     ("gp: no minus one", "penalty = (torch.cat(grads, -1).norm(dim=-1) - 1.0).pow(2)", "penalty = torch.cat(grads, -1).norm(dim=-1).pow(2)"),
     ("reparam without noise", "return mu + sigma * torch.randn_like(mu), mu, sigma", "return mu, mu, sigma"),
     # the gradient penalty: where it is taken, what it differentiates, which way it weighs
     ("gp at the expert pairs", "obs = torch.lerp(learner_obs, expert_obs, eps).requires_grad_(True)", "obs = expert_obs.clone().requires_grad_(True)"),
     ("gp without the actions", "grads = torch.autograd.grad(classifier(obs, actions).sum(), (obs, actions), create_graph=True)", "grads = torch.autograd.grad(classifier(obs, actions).sum(), (obs,), create_graph=True)"),
-    ("gp rewarded, not penalised", "(c_loss + args.grad_penalty * gp).backward()", "(c_loss - args.grad_penalty * gp).backward()"),
+    ("gp rewarded, not penalised", "optimize(classifier_optimizer, c_loss + args.grad_penalty * gp)", "optimize(classifier_optimizer, c_loss - args.grad_penalty * gp)"),
+    ("warm-up in every iteration", "args.irl_updates + (args.irl_warmup if first else 0)", "args.irl_updates + args.irl_warmup"),
     # the reported figures and the options that feed them
     ("ILE: mean absolute error", "return float(np.linalg.norm(expert_returns[:n] - returns[:n]))", "return float(np.abs(expert_returns[:n] - returns[:n]).mean())"),
-    ("normalized without the random return", '"normalized_score": (float(returns.mean()) - random_mean) / (expert_mean - random_mean)', '"normalized_score": float(returns.mean()) / expert_mean'),
+    ("normalized without the random return", "normalized = (mean - random_mean) / (expert_mean - random_mean)", "normalized = mean / expert_mean"),
     ("--num-expert-episodes keeps every return", 'for k in ("episode_returns", "episode_lengths", "episode_seeds", "episode_success"):', 'for k in ("episode_lengths", "episode_seeds", "episode_success"):'),
     ("IRL on learner pairs only as expert", "e_obs, e_actions, e_next_obs, e_terminations = (expert[k][idx] for k in expert_data)", "e_obs, e_actions, e_next_obs, e_terminations = l_obs, l_actions, l_next_obs, l_terminations"),
 ]
@@ -87,7 +88,8 @@ LEARNER = {
         ("ppo: entropy bonus sign", "loss = pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy", "loss = pg_loss + args.vf_coef * v_loss + args.ent_coef * entropy"),
         ("final figure of the last policy", 'agent.load_state_dict(best["agent"])', "pass"),
         ("best checkpoint: the worst", "if eval_returns.mean() > best_return:", "if eval_returns.mean() < best_return or best_return == -math.inf:"),
-        ("reward from env in advantages", 'rewards = learned_reward(reward_net, rollout["obs"], rollout["actions_onehot"], args.policy_reward)', 'rewards = learned_reward(reward_net, rollout["obs"], rollout["actions_onehot"], args.policy_reward) * 0'),
+        ("reward from env in advantages", "rewards = policy_reward(reward_net, classifier, obs, actions, true_rewards, args.policy_reward)", "rewards = policy_reward(reward_net, classifier, obs, actions, true_rewards, args.policy_reward) * 0"),
+        ("ceiling: learned reward in place of the env's", "return classifier(obs, actions) if kind == \"classifier\" else true_rewards", "return classifier(obs, actions)"),
     ],
 }
 SCHEDULES = "tests/test_resume.py::test_each_optimizer_steps_as_often_as_its_schedule_says"

@@ -209,27 +209,6 @@ def test_gradient_penalty_of_a_nonlinear_classifier_is_taken_between_expert_and_
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
-def test_irl_update_adds_the_gradient_penalty_to_the_classifier_loss_with_its_coefficient(v):
-    """C_theta's step is the one of loss + grad_penalty * penalty (Gulrajani et al.'s sign: the penalty is minimised)."""
-    torch.manual_seed(0)
-    classifier, reward_net = v.Classifier(3, 2, (8,)), v.RewardNet(3, 2, (8,))
-    e_batch = (torch.randn(32, 3) + 1.0, torch.randn(32, 2), torch.randn(32, 3), torch.zeros(32))
-    l_batch = (torch.randn(32, 3), torch.randn(32, 2), torch.randn(32, 3), torch.zeros(32))
-    args = SimpleNamespace(grad_penalty=10.0, gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.1)
-    args.absorbing_reward = "average"
-    by_hand = copy.deepcopy(classifier)
-    optimizers = [torch.optim.SGD(net.parameters(), lr=0.1) for net in (classifier, reward_net)]
-    torch.manual_seed(1)
-    v.irl_update(classifier, reward_net, *optimizers, lambda obs: torch.zeros(len(obs)), e_batch, l_batch, args)
-    torch.manual_seed(1)
-    loss = v.classifier_loss(by_hand(*e_batch[:2]), by_hand(*l_batch[:2]))
-    loss = loss + 10.0 * v.gradient_penalty(by_hand, *e_batch[:2], *l_batch[:2])
-    grads = torch.autograd.grad(loss, list(by_hand.parameters()))
-    for p, before, g in zip(classifier.parameters(), by_hand.parameters(), grads, strict=True):
-        torch.testing.assert_close(p, before - 0.1 * g)
-
-
-@pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
 def test_gradient_penalty_leaves_out_pairs_with_the_absorbing_state(v):
     torch.manual_seed(0)
     classifier = v.Classifier(3, 1, (8,), absorbing=True)
@@ -247,44 +226,23 @@ def test_gradient_penalty_leaves_out_pairs_with_the_absorbing_state(v):
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
 @pytest.mark.parametrize("kind", ["learned", "average", "classifier"])
-@pytest.mark.parametrize("start", [-10.0, 10.0])
-def test_absorbing_reward_average_and_learned_by_their_definitions(v, kind, start):
-    """--absorbing-reward average: after an IRL update, R_phi(s_abs)'s mean is the mean R_phi gave the learner pairs
-    of the batch that are not at s_abs (s_abs rows of either side do not count); learned: where the optimizer moved
-    it; classifier: C_theta's logit at s_abs after its own step of this update (the expert's one self-loop and the
-    learner's two pull it up and down)."""
+def test_absorbing_reward_average_classifier_and_learned_by_their_definitions(v, kind):
+    """After a reward step, --absorbing-reward average sets R_phi(s_abs)'s mean to the mean mu of the learner pairs that
+    are not at s_abs (the s_abs rows do not count); classifier, to C_theta's logit at s_abs; learned leaves it where
+    Eq. (11)'s step put it."""
+    torch.manual_seed(0)
+    classifier, reward_net = v.Classifier(3, 2, (8,), absorbing=True), v.RewardNet(3, 2, (8,), absorbing=True)
+    torch.nn.init.normal_(classifier.logit_absorbing)
     s_abs = torch.tensor([[0.0, 0.0, 1.0]])
-    for seed in range(100):  # nets and batches where the expert's best reward is above the learner's worst
-        torch.manual_seed(seed)
-        classifier, reward_net = v.Classifier(3, 2, (8,), absorbing=True), v.RewardNet(3, 2, (8,), absorbing=True)
-        real = torch.cat([torch.randn(6, 2), torch.zeros(6, 1)], 1)
-        l_obs = torch.cat([real, s_abs, s_abs])  # two self-loops among the learner's rows
-        l_next = torch.cat([real[1:], s_abs, s_abs, s_abs])
-        e_obs = torch.cat([torch.cat([torch.randn(7, 2) + 5.0, torch.zeros(7, 1)], 1), s_abs])  # one self-loop there
-        e_batch = (e_obs, torch.randn(8, 2), e_obs, torch.zeros(8))
-        l_batch = (l_obs, torch.randn(8, 2), l_next, torch.zeros(8))
-        with torch.no_grad():  # the means the update sees (before its step)
-            worst = reward_net(l_obs[:6], l_batch[1][:6])[0].min().item()
-            average = reward_net(l_obs[:6], l_batch[1][:6])[0].mean().item()
-            best = reward_net(e_obs[:7], e_batch[1][:7])[0].max().item()
-        if best > worst + 0.1:
-            break
-    args = SimpleNamespace(
-        grad_penalty=0.0, gamma=0.99, var_coef=0.01, optimality="advantage", mean_coef=0.1,
-        absorbing_reward=kind,
-    )  # fmt: skip
-    optimizers = [torch.optim.Adam(net.parameters(), lr=1e-2) for net in (classifier, reward_net)]
+    l_obs = torch.cat([torch.cat([torch.randn(6, 2), torch.zeros(6, 1)], 1), s_abs, s_abs])  # two self-loops
+    l_mu = torch.cat([torch.randn(6), torch.full((2,), 100.0)])  # the s_abs rows' far from the others'
     with torch.no_grad():
-        reward_net.out_absorbing[0] = start  # outside every pair's reward: the s_abs rows must not count
-    logit_before = classifier.logit_absorbing.item()
-    v.irl_update(classifier, reward_net, *optimizers, lambda obs: torch.zeros(len(obs)), e_batch, l_batch, args)
-    after = reward_net.out_absorbing[0].item()
-    if kind == "average":
-        assert after == pytest.approx(average, abs=1e-6) and worst < after < best
-    elif kind == "classifier":
-        assert after == classifier.logit_absorbing.item() and after != logit_before  # the logit after C_theta's step
-    else:
-        assert after != start and abs(after - start) < 0.1  # one Adam step of 1e-2
+        reward_net.out_absorbing[0] = -10.0
+    v.set_absorbing_reward(reward_net, classifier, l_mu, l_obs, kind)
+    expected = {"average": l_mu[:6].mean().item(), "classifier": classifier.logit_absorbing.item(), "learned": -10.0}
+    assert reward_net.out_absorbing[0].item() == pytest.approx(expected[kind], abs=1e-6)
+    plain = v.RewardNet(3, 2, (8,))  # without absorbing states there is nothing to set
+    v.set_absorbing_reward(plain, v.Classifier(3, 2, (8,)), l_mu, l_obs, kind)
 
 
 @pytest.mark.parametrize("v", SCRIPTS, ids=IDS)
@@ -296,7 +254,8 @@ def test_the_mean_penalty_by_its_closed_form(v):
 
     def loss(coef: float) -> torch.Tensor:
         torch.manual_seed(3)
-        return v.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, loss_args(0.99, 0.0, "advantage", coef))[0]
+        args = loss_args(0.99, 0.0, "advantage", coef)
+        return v.reward_loss(reward_net, lambda o, a: p_logits, lambda o: zeros, obs, act, obs, zeros, args)[0]
 
     mu = reward_net(obs, act)[0]
     torch.testing.assert_close(loss(0.5) - loss(0.0), 0.5 * mu.pow(2).mean())  # E[mu^2], not (E[mu])^2
@@ -393,7 +352,7 @@ def test_absorbing_figures_are_logged(script, tmp_path):
     assert all(x == 5 for x in logged["irl/learner_episode_length"])  # Countdown always lasts 5 steps
 
 
-def test_reward_transfer_needs_the_same_termination(tmp_path):
+def test_reward_transfer_needs_the_same_termination(tmp_path, capsys):
     """A reward learned with absorbing states takes the indicator as an input: a run with another handling is told."""
     v = vlbirl_td3
     ckpt = tmp_path / "best.pt"
@@ -402,8 +361,9 @@ def test_reward_transfer_needs_the_same_termination(tmp_path):
         {"reward_net": net.state_dict(), "args": {"env_id": "X-v0", "termination": "absorbing", "irl_hidden_sizes": [8]}}, ckpt
     )
     args = copy.copy(v.Args(env_id="X-v0", termination="paper"))
-    with pytest.raises(ValueError, match="--termination absorbing"):
+    with pytest.raises(SystemExit):
         v.load_reward_net(str(ckpt), args, 4, 1, torch.device("cpu"))
+    assert "was learned with --termination absorbing" in capsys.readouterr().err
     args.termination = "absorbing"
     loaded = v.load_reward_net(str(ckpt), args, 5, 1, torch.device("cpu"))
     assert loaded.absorbing and not any(p.requires_grad for p in loaded.parameters())

@@ -415,13 +415,14 @@ def test_grid_runs_the_ablation_and_the_ceiling_as_the_vlbirl_script_one_flag_ap
     assert "vlbirl_td3.py" in dac and dac.endswith("--policy-reward classifier")
     assert "vlbirl_td3.py" in oracle and oracle.endswith("--policy-reward env")
     assert any("benchmark/baselines.py --method bc" in line for line in lines)
+    proc = run_script("benchmark/grid.py", *flags[:1], "LunarLander-v3", *flags[2:], "--out", out, "--dry-run")
+    (dac,) = [line for line in proc.stdout.splitlines() if "--exp-name dac" in line]  # PPO's too
+    assert "vlbirl_ppo.py" in dac and dac.endswith("--policy-reward classifier")
 
 
 def test_grid_bad_input():
     assert "unknown --methods dagger" in error_line("benchmark/grid.py", "--methods", "vlbirl", "dagger", "--dry-run")
     assert "give --steps" in error_line("benchmark/grid.py", "--envs", "Walker2d-v4", "--dry-run")
-    no_ppo = error_line("benchmark/grid.py", "--envs", "Hopper-v4", "LunarLander-v3", "--methods", "oracle", "--dry-run")
-    assert "dac and oracle have no PPO version; run them without LunarLander-v3" in no_ppo
     assert "make them with collect_experts.py" in error_line(
         "benchmark/grid.py", "--envs", "Pusher-v5", "--steps", "9", "--dry-run"
     )

@@ -1,7 +1,7 @@
 """Each VLB-IRL script learns, end to end, on a task that a working imitation learner solves in seconds (toy_envs.py's
 Mimic: the expert plays a = x for the x it is shown): a wrong sign, label or batch anywhere in Algorithm 1 fails it.
 Mimic's reward depends on the action alone, so a learner with broken values still learns it: the off-policy learners
-also run on Drift, whose reward only values can see."""
+and PPO also run on Drift, whose reward only values can see."""
 
 import glob
 import json
@@ -60,6 +60,8 @@ RUNS["vlbirl_td3.py --policy-reward env"] = ("Mimic-v0", (*RUNS["vlbirl_td3.py"]
 # look ahead (a trained critic, a target that bootstraps, gamma > 0) tell one action from another there
 for script in ("vlbirl_td3.py", "vlbirl_sac_assistive.py"):
     RUNS[f"{script} on Drift-v0"] = ("Drift-v0", (*OFF_POLICY, "--total-timesteps", "2000", "--policy-reward", "env"))
+# and PPO's (its critic and GAE), on three discrete moves
+RUNS["vlbirl_ppo.py on Drift-discrete-v0"] = ("Drift-discrete-v0", (*RUNS["vlbirl_ppo.py"][1], "--policy-reward", "env"))
 
 
 @pytest.mark.parametrize("run", list(RUNS))

@@ -25,6 +25,14 @@ def loss_args(gamma: float, var_coef: float, optimality: str, mean_coef: float) 
     return SimpleNamespace(gamma=gamma, var_coef=var_coef, optimality=optimality, mean_coef=mean_coef)
 
 
+def loss_of(m, reward_net, obs, act, p_logits, val, v_next, term, args):
+    """m.reward_loss with C_theta's logits and the values given (V(s) = val, V(s') = v_next), as (loss, figures)."""
+    next_obs = obs.clone()  # the value stub tells s' from s by identity
+    value = lambda x: val if x is obs else v_next  # noqa: E731
+    loss, kl, var, mu = m.reward_loss(reward_net, lambda o, a: p_logits, value, obs, act, next_obs, term, args)
+    return loss, {"reverse_kl": kl, "reward_var": var, "mu": mu}
+
+
 def nets(seed: int = 0, module=v):
     """A classifier and reward net of `module` (the IRL core of any of the three scripts), and TD3's actor and critics."""
     torch.manual_seed(seed)
@@ -91,12 +99,20 @@ def test_classifier_loss_labels_expert_one_learner_zero(m):
 
 
 @pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
-def test_optimality_logits_closed_form(m):
-    r, val, v_next = torch.tensor([1.0, 1.0]), torch.tensor([2.0, 2.0]), torch.tensor([3.0, 3.0])
-    term = torch.tensor([0.0, 1.0])
-    adv = m.optimality_logits(r, val, v_next, term, 0.9, "advantage")
-    torch.testing.assert_close(adv, torch.tensor([1.0 + 0.9 * 3.0 - 2.0, 1.0 - 2.0]))
-    torch.testing.assert_close(m.optimality_logits(r, val, v_next, term, 0.9, "reward"), r)
+@pytest.mark.parametrize("optimality", ["advantage", "reward"])
+def test_q_of_eq_10_and_eq_8_by_their_closed_forms(m, optimality):
+    """q(O=1 | r) = sigmoid(r + gamma (1 - terminated) V(s') - V(s)) (Eq. (10)) or sigmoid(r) (Eq. (8)): with sigma ~ 0,
+    r = mu, and the KL against p must be the one of those logits."""
+    _, reward_net, _, _ = nets(module=m)
+    with torch.no_grad():
+        reward_net.head.weight.zero_()
+        reward_net.head.bias.copy_(torch.tensor([1.0, -10.0]))  # mu = 1, sigma = e^-10
+    obs, act, _ = batch(2)
+    val, v_next, term, p = torch.tensor([2.0, 2.0]), torch.tensor([3.0, 3.0]), torch.tensor([0.0, 1.0]), torch.zeros(2)
+    _, info = loss_of(m, reward_net, obs, act, p, val, v_next, term, loss_args(0.9, 0.0, optimality, 0.0))
+    q = torch.tensor([1.0 + 0.9 * 3.0 - 2.0, 1.0 - 2.0]) if optimality == "advantage" else torch.ones(2)
+    expected = kl_divergence(Bernoulli(logits=q), Bernoulli(logits=p)).mean()
+    torch.testing.assert_close(info["reverse_kl"], expected, rtol=1e-4, atol=1e-4)
 
 
 @pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
@@ -104,10 +120,8 @@ def test_reward_loss_sends_gradients_to_the_reward_net_only(m):
     classifier, reward_net, actor, qf = nets(module=m)
     obs, act, next_obs = batch()
     term = torch.zeros(len(obs))
-    # everything built with gradients on, as a careless implementation would
-    p_logits = classifier(obs, act)
-    val, v_next = qf(obs, actor(obs)).min(0).values, qf(next_obs, actor(next_obs)).min(0).values
-    loss, _ = m.reward_loss(reward_net, obs, act, p_logits, val, v_next, term, loss_args(0.99, 0.1, "advantage", 0.0))
+    value = lambda o: qf(o, actor(o)).min(0).values  # noqa: E731  (with gradients on, as the loop's V is)
+    loss, *_ = m.reward_loss(reward_net, classifier, value, obs, act, next_obs, term, loss_args(0.99, 0.1, "advantage", 0.0))
     loss.backward()
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in reward_net.parameters())
     for module in (classifier, actor, qf):
@@ -123,7 +137,7 @@ def test_reward_loss_value_matches_its_parts(m):
         p_logits = classifier(obs, act)
         val, v_next = torch.randn(len(obs)), torch.randn(len(obs))
     torch.manual_seed(5)
-    loss, info = m.reward_loss(reward_net, obs, act, p_logits, val, v_next, term, loss_args(0.99, 0.5, "advantage", 0.0))
+    loss, info = loss_of(m, reward_net, obs, act, p_logits, val, v_next, term, loss_args(0.99, 0.5, "advantage", 0.0))
     torch.manual_seed(5)
     r, _, sigma = reward_net.sample(obs, act)
     kl = kl_divergence(Bernoulli(logits=r + 0.99 * v_next - val), Bernoulli(logits=p_logits)).mean()
@@ -139,7 +153,7 @@ def train_sigma(var_coef: float, m) -> float:
     with torch.no_grad():
         p_logits = classifier(obs, act)
     for _ in range(30):
-        loss, _ = m.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, loss_args(0.99, var_coef, "reward", 0.0))
+        loss, _ = loss_of(m, reward_net, obs, act, p_logits, zeros, zeros, zeros, loss_args(0.99, var_coef, "reward", 0.0))
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -156,7 +170,7 @@ def test_variance_penalty_shrinks_sigma(m):
     assert penalised < 0.8 * free  # ...faster than the KL alone (whose sampling noise also prefers a small sigma)
 
 
-@pytest.mark.parametrize("m", [v, vlbirl_sac_assistive], ids=["td3", "sac"])
+@pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
 def test_policy_reward_is_r_phis_mean_the_classifiers_logit_or_the_env_reward_and_so_is_the_end(m):
     """--policy-reward reward: R_phi's mu (VLB-IRL); classifier: C_theta's logit log D - log(1 - D) (DAC); env: the
     true reward. At s_abs each earns its own value there for ever: mu_abs, the classifier's logit_abs, and 0."""
@@ -203,7 +217,7 @@ def test_twin_q_is_two_independent_critics():
 
 
 @pytest.mark.parametrize("m", IRL_MODULES, ids=IRL_IDS)
-def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone(m):
+def test_the_irl_steps_train_classifier_and_reward_and_leave_the_learner_alone(m):
     classifier, reward_net, actor, qf = nets(module=m)
     c_opt = torch.optim.Adam(classifier.parameters(), lr=1e-2)
     r_opt = torch.optim.Adam(reward_net.parameters(), lr=1e-2)
@@ -216,9 +230,23 @@ def test_irl_update_trains_classifier_and_reward_and_leaves_the_learner_alone(m)
     def value(o):
         return qf(o, actor(o)).min(0).values
 
-    first = m.irl_update(classifier, reward_net, c_opt, r_opt, value, expert_batch, learner_batch, args)
+    def update() -> dict:  # Algorithm 1, lines 7-8 as the loop takes them
+        e_logits, l_logits = classifier(*expert_batch[:2]), classifier(*learner_batch[:2])
+        c_loss = m.classifier_loss(e_logits, l_logits)
+        m.optimize(c_opt, c_loss)
+        pairs = [torch.cat(x) for x in zip(expert_batch, learner_batch, strict=True)]
+        r_loss, kl, _, mu = m.reward_loss(reward_net, classifier, value, *pairs, args)
+        m.optimize(r_opt, r_loss)
+        accuracy = {
+            "irl/expert_accuracy": (e_logits > 0).float().mean(),
+            "irl/learner_accuracy": (l_logits < 0).float().mean(),
+        }
+        mu = {"irl/reward_mean_expert": mu[:128].mean(), "irl/reward_mean_learner": mu[128:].mean()}
+        return {"irl/classifier_loss": c_loss.item(), "irl/reverse_kl": kl.item(), **accuracy, **mu}
+
+    first = update()
     for _ in range(100):
-        last = m.irl_update(classifier, reward_net, c_opt, r_opt, value, expert_batch, learner_batch, args)
+        last = update()
     assert last["irl/classifier_loss"] < 0.5 * first["irl/classifier_loss"]
     assert last["irl/expert_accuracy"] == 1.0 and last["irl/learner_accuracy"] == 1.0
     assert last["irl/reverse_kl"] < first["irl/reverse_kl"]
@@ -235,9 +263,9 @@ def test_mean_penalty_adds_its_closed_form(m):
     with torch.no_grad():
         p_logits = classifier(obs, act)
     torch.manual_seed(3)
-    plain, _ = m.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, loss_args(0.99, 0.0, "advantage", 0.0))
+    plain, _ = loss_of(m, reward_net, obs, act, p_logits, zeros, zeros, zeros, loss_args(0.99, 0.0, "advantage", 0.0))
     torch.manual_seed(3)
-    pinned, _ = m.reward_loss(reward_net, obs, act, p_logits, zeros, zeros, zeros, loss_args(0.99, 0.0, "advantage", 0.5))
+    pinned, _ = loss_of(m, reward_net, obs, act, p_logits, zeros, zeros, zeros, loss_args(0.99, 0.0, "advantage", 0.5))
     mu = reward_net(obs, act)[0]
     torch.testing.assert_close(pinned - plain, 0.5 * mu.pow(2).mean())
 
@@ -253,7 +281,7 @@ def drift(mean_coef: float, m) -> float:
     for _ in range(300):
         with torch.no_grad():
             val = reward_net(obs, act)[0] / (1 - gamma)  # the critic, caught up
-        loss, _ = m.reward_loss(reward_net, obs, act, p_logits, val, val, zeros, loss_args(gamma, 0.0, "advantage", mean_coef))
+        loss, _ = loss_of(m, reward_net, obs, act, p_logits, val, val, zeros, loss_args(gamma, 0.0, "advantage", mean_coef))
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -300,25 +328,62 @@ def test_fused_adam_takes_the_same_steps_as_the_default_one():
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
 
 
-def test_the_irl_core_is_the_same_text_in_the_three_scripts():
-    """The losses, the classifier, the reward net and the IRL update are copies (each script stands alone); the tests
-    of this file exercise vlbirl_td3.py's, so the copies must not drift."""
+def definitions(module) -> dict[str, str]:
+    """Each top-level function, class and constant of a script, by name, as written."""
+    import ast
     import inspect
 
+    source = inspect.getsource(module)
+    lines, found = source.splitlines(), {}
+    for node in ast.parse(source).body:
+        names = [node.name] if hasattr(node, "name") else [t.id for t in getattr(node, "targets", []) if hasattr(t, "id")]
+        start = min([node.lineno] + [d.lineno for d in getattr(node, "decorator_list", [])])
+        found |= {name: "\n".join(lines[start - 1 : node.end_lineno]) for name in names}
+    return found
+
+
+# a script's own version of a name that the others have too: its learner, settings, env, and evaluation of its policy
+OWN_DEFINITIONS = {"Args", "POSITIVE", "resolve_defaults", "make_env", "Actor", "TwinQ", "evaluate", "reward_agreement"}
+OWN_DEFINITIONS |= {"load_demonstrations", "episode_returns", "random_policy_returns"}  # the next test compares them
+
+
+def test_every_definition_the_scripts_share_is_the_same_text_in_each():
+    """The IRL core (losses, classifier, reward net, absorbing states), the demonstrations' and the evaluation's
+    protocol and the plumbing (errors, signals, provenance, resume) are copies, each script standing alone; the tests
+    exercise vlbirl_td3.py's, so no copy may drift. A name of two scripts is one text in both, unless it is their own."""
     import vlbirl_ppo
     import vlbirl_sac_assistive
 
-    core = ("bernoulli_reverse_kl", "classifier_loss", "optimality_logits", "reward_loss", "irl_update")
-    core += ("Classifier", "RewardNet", "resumed_args", "save_atomic", "set_rng_state", "gradient_penalty")
-    core += ("AbsorbingIndicator", "with_indicator", "absorbing_state", "expert_transitions", "env_features")
-    core += ("absorbing_parameter", "with_absorbing_value", "evaluation_seeds", "correlation", "exit_quietly_on_ctrl_c")
-    core += ("new_run_dir", "Progress", "stop_on_sigterm", "fail")
-    for name in core:
-        text = inspect.getsource(getattr(v, name))
+    ours = definitions(v)
+    for module in (vlbirl_ppo, vlbirl_sac_assistive):
+        theirs = definitions(module)
+        for name in sorted((ours.keys() & theirs.keys()) - OWN_DEFINITIONS):
+            assert theirs[name] == ours[name], f"{name} of {module.__name__} differs from vlbirl_td3's"
+    shared = ours.keys() & definitions(vlbirl_ppo).keys() & definitions(vlbirl_sac_assistive).keys()
+    assert {"reward_loss", "Classifier", "RewardNet", "set_absorbing_reward", "provenance", "resumed_args"} <= shared
+
+
+def loop_part(module, first: str, last: str) -> str:
+    """The lines of a script's main loop from the one that starts with `first` to the one before `last`."""
+    import inspect
+
+    source = inspect.getsource(module)
+    start = source.index(first)
+    return source[start : source.index(last, start)]
+
+
+def test_algorithm_1_lines_5_to_8_and_the_irl_figures_are_the_same_text_in_the_three_loops():
+    """The loop's classifier and reward steps (Algorithm 1, lines 5-8) and the IRL figures it logs are written out in
+    each script's loop, to be read there beside the paper: the copies must not drift."""
+    parts = [("        if args.reward_checkpoint:  # reward transfer", "        # Algorithm 1, line 9")]
+    parts += [
+        ('        metrics = {"irl/reward_true_corr"', "\n        if absorbing:  # what R_phi, C_theta and V make of s_abs")
+    ]
+    for first, last in parts:
+        ours = loop_part(v, first, last)
+        assert "Algorithm 1, line 8" in ours or "classifier_loss=c_loss" in ours
         for module in (vlbirl_ppo, vlbirl_sac_assistive):
-            assert inspect.getsource(getattr(module, name)) == text, f"{name} of {module.__name__} differs"
-    for name in ("ReplayBuffer", "policy_batch", "policy_reward", "absorbing_reward"):  # the off-policy learners' own
-        assert inspect.getsource(getattr(vlbirl_sac_assistive, name)) == inspect.getsource(getattr(v, name)), name
+            assert loop_part(module, first, last) == ours, f"{module.__name__}'s loop differs from vlbirl_td3's at {first!r}"
 
 
 def fields_of(module) -> dict[str, str]:
@@ -387,9 +452,7 @@ def test_the_kl_term_alone_trains_mu_and_sigma_through_the_reparameterised_sampl
     obs, act, next_obs = batch(64)
     p_logits = classifier(obs, act).detach()
     v_s, v_next = torch.randn(64), torch.randn(64)
-    loss, _ = m.reward_loss(
-        reward_net, obs, act, p_logits, v_s, v_next, torch.zeros(64), loss_args(0.99, 0.0, "advantage", 0.0)
-    )
+    loss, _ = loss_of(m, reward_net, obs, act, p_logits, v_s, v_next, torch.zeros(64), loss_args(0.99, 0.0, "advantage", 0.0))
     loss.backward()
     mu_row, log_sigma_row = reward_net.head.weight.grad
     assert mu_row.abs().sum() > 0 and log_sigma_row.abs().sum() > 0

@@ -84,10 +84,10 @@ def rollout(seed: int, true_rewards_scale: float):
 def test_ppo_advantages_come_from_the_learned_reward_not_the_env_reward():
     torch.manual_seed(0)
     reward_net = v.RewardNet(8, 4, (16, 16))
-    args = SimpleNamespace(policy_reward="mean", gamma=0.99, gae_lambda=0.95)
+    args = SimpleNamespace(policy_reward="reward", gamma=0.99, gae_lambda=0.95)
     a, b = rollout(0, 1.0), rollout(0, 1000.0)  # the same rollout but for its env rewards
-    adv_a, _ = v.ppo_advantages(reward_net, a, args)
-    adv_b, _ = v.ppo_advantages(reward_net, b, args)
+    adv_a, _ = v.ppo_advantages(reward_net, None, a, args)
+    adv_b, _ = v.ppo_advantages(reward_net, None, b, args)
     torch.testing.assert_close(adv_a, adv_b)
     mu = reward_net(a["obs"], a["actions_onehot"])[0].detach()
     expected, _ = v.gae(mu, a["values"], a["next_values"], a["terminations"], a["truncations"], 0.99, 0.95)

@@ -155,23 +155,24 @@ def test_the_final_figures_are_the_best_checkpoints_and_not_the_last_policys(scr
 
 # optimizer steps of two update iterations, from each script's FLAGS: TD3 50 critic and 25 actor steps an iteration
 # (--policy-frequency 2), SAC 50 of each and of the temperature, PPO one epoch of 6 minibatches (512 / 100); C_theta
-# and R_phi --irl-updates each (100 off-policy, 20 PPO)
+# and R_phi 3 each (--irl-updates 3), and 5 more in the first iteration (--irl-warmup 5)
+IRL_SCHEDULE = ("--irl-updates", "3", "--irl-warmup", "5")
 STEPS = {
-    "vlbirl_td3.py": dict(qf_optimizer=100, actor_optimizer=50, classifier_optimizer=200, reward_optimizer=200),
+    "vlbirl_td3.py": dict(qf_optimizer=100, actor_optimizer=50, classifier_optimizer=11, reward_optimizer=11),
     "vlbirl_sac_assistive.py": dict(
-        qf_optimizer=100, actor_optimizer=100, alpha_optimizer=100, classifier_optimizer=200, reward_optimizer=200
+        qf_optimizer=100, actor_optimizer=100, alpha_optimizer=100, classifier_optimizer=11, reward_optimizer=11
     ),
-    "vlbirl_ppo.py": dict(optimizer=12, classifier_optimizer=40, reward_optimizer=40),
+    "vlbirl_ppo.py": dict(optimizer=12, classifier_optimizer=11, reward_optimizer=11),
 }
 
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_each_optimizer_steps_as_often_as_its_schedule_says(script, demos, tmp_path):
     """The learners' schedules, read off resume.pt's Adam step counts after two update iterations: how often the
-    critics, the actor, the temperature, C_theta and R_phi are updated (a delayed policy update every step, or a
-    second IRL loop, shows here and in no loss)."""
+    critics, the actor, the temperature, C_theta and R_phi are updated (a delayed policy update every step, a second
+    IRL loop, or a warm-up in every iteration or in none, shows here and in no loss)."""
     runs = str(tmp_path / "runs")
-    run_script(script, *command(script, demos, runs, 2), cwd=str(tmp_path))
+    run_script(script, *command(script, demos, runs, 2), *IRL_SCHEDULE, cwd=str(tmp_path))
     saved = load(os.path.join(the_run(runs), "resume.pt"))
     counts = {name: {int(state["step"]) for state in saved[name]["state"].values()} for name in STEPS[script]}
     assert counts == {name: {steps} for name, steps in STEPS[script].items()}

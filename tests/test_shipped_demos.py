@@ -112,13 +112,14 @@ def test_compact_layout_loads_as_the_full_one(tiny_demos, tmp_path):
     np.testing.assert_array_equal(first["next_obs"], full["next_obs"][: len(first["obs"])])
 
 
-def test_compact_file_with_a_wrong_final_obs_is_refused(tmp_path, tiny_demos):
+def test_compact_file_with_a_wrong_final_obs_is_refused(tmp_path, tiny_demos, capsys):
     data = read(tiny_demos)
     data["final_obs"] = data.pop("next_obs")[:2]  # 3 episodes, 2 rows
     path = str(tmp_path / "bad.npz")
     np.savez(path, **data)
-    with pytest.raises(vlbirl_td3.DemoError, match="final_obs has shape"):
+    with pytest.raises(SystemExit):
         vlbirl_td3.load_demonstrations(path, gym.make(TINY_ENV))
+    assert "final_obs has shape" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not os.path.exists(os.path.join(ROOT, "experts", "Walker2d-v4.npz")), reason="no Walker2d demos yet")

@@ -124,14 +124,18 @@ class Drift(gym.Env):
     a in [-1, 1] moves it, x' = clip(x + a, -1, 1), and each step pays 1 - |x| for the state *before* the action. The
     action is paid only through the next state, so without values that look ahead (gamma 0, a target that does not
     bootstrap, a critic that is not trained) every action is worth the same. The expert plays a = -x (x' = 0). Ten
-    steps, then the time limit."""
+    steps, then the time limit. Drift-discrete-v0: three actions, moves of -0.25, 0 and 0.25."""
 
-    def __init__(self, render_mode: str | None = None):
-        self.render_mode, self.x = render_mode, 0.0
+    MOVES = np.array([-0.25, 0.0, 0.25])  # with `discrete`, the three actions' moves
+
+    def __init__(self, discrete: bool = False, render_mode: str | None = None):
+        self.render_mode, self.x, self.discrete = render_mode, 0.0, discrete
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.action_space = gym.spaces.Discrete(3) if discrete else gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
 
     def expert_action(self):
+        if self.discrete:  # the move that lands nearest 0
+            return int(np.argmin(np.abs(self.x + self.MOVES)))
         return np.array([-self.x], np.float32)
 
     def reset(self, *, seed=None, options=None):
@@ -141,12 +145,14 @@ class Drift(gym.Env):
 
     def step(self, action):
         reward = 1.0 - abs(self.x)
-        self.x = float(np.clip(self.x + float(np.asarray(action)[0]), -1.0, 1.0))
+        move = self.MOVES[int(action)] if self.discrete else float(np.asarray(action)[0])
+        self.x = float(np.clip(self.x + move, -1.0, 1.0))
         return np.array([self.x], np.float32), reward, False, False, {}
 
 
-if "Drift-v0" not in gym.registry:
-    gym.register("Drift-v0", Drift, max_episode_steps=10)
+for env_id, discrete in (("Drift-v0", False), ("Drift-discrete-v0", True)):
+    if env_id not in gym.registry:
+        gym.register(env_id, Drift, max_episode_steps=10, kwargs=dict(discrete=discrete))
 for env_id, discrete in (("Mimic-v0", False), ("Mimic-discrete-v0", True)):
     if env_id not in gym.registry:
         gym.register(env_id, Mimic, max_episode_steps=10, kwargs=dict(discrete=discrete))
