@@ -15,7 +15,9 @@ A training run keeps the best deterministic checkpoint seen at its evaluations a
 it. The demonstration file format is documented in experts/README.md ("Demonstration files").
 """
 
+import contextlib
 import copy
+import itertools
 import json
 import math
 import multiprocessing
@@ -755,16 +757,13 @@ class SAC:
 
 
 def new_run_dir(args: Args) -> str:
-    """A fresh runs/{env}__{exp}_{algo}__{seed}__{time} folder, never an existing one: made, not looked for first, so
-    that two trainings started in the same second get a folder each."""
-    stamp = int(time.time())
-    while True:
+    """A new runs/{env}__{exp}_{algo}__{seed}__{time} folder, made, not looked for: never an existing one, and a
+    training that starts in the same second as another takes the next second's name."""
+    for stamp in itertools.count(int(time.time())):
         run_dir = os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}_{args.algo}__{args.seed}__{stamp}")
-        try:
+        with contextlib.suppress(FileExistsError):
             os.makedirs(run_dir)
             return run_dir
-        except FileExistsError:
-            stamp += 1
 
 
 def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:

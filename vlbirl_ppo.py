@@ -14,6 +14,7 @@ import contextlib
 import copy
 import importlib.metadata
 import importlib.util
+import itertools
 import json
 import math
 import os
@@ -23,7 +24,6 @@ import subprocess
 import sys
 import time
 import warnings
-from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Annotated, Literal
@@ -642,42 +642,33 @@ def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool = False
 
 
 def new_run_dir(args: Args) -> tuple[str, str]:
-    """A new runs/{env}__{exp}__{seed}__{time} folder: made, not looked for, so that runs started in one second
-    get one each."""
-    stamp = int(time.time())
-    while True:
+    """A new runs/{env}__{exp}__{seed}__{time} folder, made, not looked for: never an existing one, and a run that
+    starts in the same second as another takes the next second's name."""
+    for stamp in itertools.count(int(time.time())):
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}"
-        run_dir = os.path.join(args.runs_dir, run_name)
-        try:
-            os.makedirs(run_dir)
-            return run_name, run_dir
-        except FileExistsError:
-            stamp += 1
+        with contextlib.suppress(FileExistsError):
+            os.makedirs(os.path.join(args.runs_dir, run_name))
+            return run_name, os.path.join(args.runs_dir, run_name)
 
 
 class Progress:
-    """A line on a terminal every `every` seconds, the first after one (none in tests, nohup or logs): step, SPS
-    and ETA at the last minute's rate of training (none before), the last episode's return and evaluation."""
+    """A line on a terminal every `every` seconds (none in tests, nohup or logs): the step, SPS and ETA at the rate of
+    training since its first step (none before, in the random phase), and the last episode's return and evaluation."""
 
-    def __init__(self, total: int, step: int, every: float, updates_from: int):
+    def __init__(self, total: int, every: float, updates_from: int):
         self.total, self.every, self.updates_from, self.enabled = total, every, updates_from, sys.stdout.isatty() and every > 0
-        self.last = time.time() - every + min(every, 1.0)  # the first line after a second (or `every`, if sooner)
-        self.recent = deque([(time.time(), step)])  # (time, step) at the lines of the last minute
+        self.last, self.start = time.time(), None
         self.episode_return = self.eval_return = math.nan
 
     def __call__(self, step: int):
         now = time.time()
+        if self.start is None and step >= self.updates_from:
+            self.start = (now, step)
         if not self.enabled or now - self.last < self.every:
             return
         self.last = now
-        self.recent.append((now, step))
-        while len(self.recent) > 1 and (self.recent[0][1] < self.updates_from <= step or now - self.recent[1][0] > 60):
-            self.recent.popleft()  # the last minute's lines, none of the random phase once training has begun
-        t0, s0 = self.recent[0]
-        sps = (step - s0) / (now - t0) if now > t0 else 0.0
-        trained = s0 >= self.updates_from and now - t0 >= 30  # a rate of training, over half a minute at least
-        eta = f"{(self.total - step) / sps / 60:.1f} min" if trained and sps > 0 else "-"
-        rate = f"{sps:5.0f}" if len(self.recent) > 1 else "    -"  # no rate yet at the first line of training
+        sps = (step - self.start[1]) / (now - self.start[0]) if self.start and now > self.start[0] else 0.0
+        rate, eta = (f"{sps:5.0f}", f"{(self.total - step) / sps / 60:.1f} min") if sps > 0 else ("    -", "-")
         episode, evaluation = (f"{x:.2f}" if math.isfinite(x) else "-" for x in (self.episode_return, self.eval_return))
         line = f"step {step:>8d}/{self.total}  SPS {rate}  ETA {eta}  last episode {episode}  last eval {evaluation}"
         print(line, flush=True)
@@ -927,7 +918,7 @@ if __name__ == "__main__":
 
     obs = torch.as_tensor(envs.reset(seed=args.seed + global_step)[0], dtype=torch.float32, device=device)
     start_time = time.time() - wall_time_before
-    progress = Progress(args.total_timesteps, global_step, args.progress_freq, 0)
+    progress = Progress(args.total_timesteps, args.progress_freq, 0)
     while global_step + batch_size <= args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         if sigterm():  # the iteration before has ended whole: resume.pt goes on exactly from here
             save_atomic(resume_state(), resume_path)

@@ -458,24 +458,28 @@ def test_collect_actor_critic_runs_through_every_way_an_episode_ends(algo, kind,
     assert truncations[[4, 9]].all() == (kind != "terminates")
 
 
-def test_progress_comes_from_the_first_second_and_its_eta_from_the_recent_rate_of_training(monkeypatch, capsys):
+def test_progress_eta_is_at_the_rate_of_training_not_of_the_random_phase(monkeypatch, capsys):
     """The random phase steps at 1000/s and training at 10/s: the ETA must be training's, not the average since start."""
     import vlbirl_td3
 
     clock = [0.0]
     monkeypatch.setattr(vlbirl_td3.time, "time", lambda: clock[0])
     monkeypatch.setattr(vlbirl_td3.sys.stdout, "isatty", lambda: True)
-    progress = vlbirl_td3.Progress(total=20_000, step=0, every=10.0, updates_from=10_000)
+    progress = vlbirl_td3.Progress(total=20_000, every=10.0, updates_from=10_000)
     lines = []
     for t in range(0, 131):  # 10 s of random actions (10k steps), then 120 s of training at 10 steps a second
         clock[0] = float(t)
         progress(min(t, 10) * 1000 + max(0, t - 10) * 10)
         lines += capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("step     1000/20000") and lines[0].endswith("ETA -  last episode -  last eval -")
+    assert len(lines) == 13 and lines[0].startswith("step    10000/20000")  # one line every 10 s, the first at 10 s
+    assert lines[0].endswith("SPS     -  ETA -  last episode -  last eval -")  # training has only begun: no rate yet
     etas = [line.split("ETA ")[1].split("  ")[0] for line in lines]
-    assert etas[:4] == ["-"] * 4 and etas[4] != "-"  # the random phase and the first half minute of training, then one
-    step = int(lines[-1].split()[1].split("/")[0])  # at 121 s: 11110
-    assert etas[-1] == f"{(20_000 - step) / 10 / 60:.1f} min"  # 14.8 min at 10 steps/s (the average would say 2.5)
+    assert all(eta == f"{(20_000 - 10_000 - 100 * i) / 10 / 60:.1f} min" for i, eta in enumerate(etas[1:], 1))
+    assert etas[-1] == "14.7 min" and " SPS    10 " in lines[-1]  # at 10 steps a second (the average since the start: 1.7 min)
+    progress.episode_return, progress.eval_return = 12.345, float("nan")
+    clock[0] = 140.0
+    progress(11_300)
+    assert capsys.readouterr().out.rstrip().endswith("last episode 12.35  last eval -")
 
 
 def test_progress_lines_go_to_a_terminal_and_nowhere_else(tiny_demos, tmp_path):
