@@ -7,6 +7,7 @@ mutations the test suite catches.
     python benchmark/mutations.py --part learner --script vlbirl_ppo.py     # only the learner's own mutations
     python benchmark/mutations.py -- tests/test_learning.py -k td3          # other tests (after --)
     python benchmark/mutations.py --only Polyak                             # the mutations named so
+    python benchmark/mutations.py --script collect_experts.py               # the expert trainer's recording policy
 
 The IRL core (the four losses, the gradient penalty, R_phi at s_abs) is the same text in the three scripts, so its
 mutations apply to each; every script adds its learner's own. Each mutation is applied to a copy of the repository in
@@ -45,6 +46,12 @@ IRL_CORE = [
     ("normalized without the random return", "normalized = (mean - random_mean) / (expert_mean - random_mean)", "normalized = mean / expert_mean"),
     ("--num-expert-episodes keeps every return", 'for k in ("episode_returns", "episode_lengths", "episode_seeds", "episode_success"):', 'for k in ("episode_lengths", "episode_seeds", "episode_success"):'),
     ("IRL on learner pairs only as expert", "e_obs, e_actions, e_next_obs, e_terminations = (expert[k][idx] for k in expert_data)", "e_obs, e_actions, e_next_obs, e_terminations = l_obs, l_actions, l_next_obs, l_terminations"),
+    ("one IRL update more per iteration", "args.irl_updates + (args.irl_warmup if first else 0)", "args.irl_updates + 1 + (args.irl_warmup if first else 0)"),
+    # the options and the copies: the demonstrations a run reads, and one default of the three scripts
+    ("--num-expert-episodes keeps every row", "rows = int(lengths[:num_episodes].sum())", 'rows = len(data["obs"])'),
+    ("compact layout: next_obs is obs", "next_obs[:-1] = obs[1:]", "next_obs[:-1] = obs[:-1]"),
+    ("compact layout: final_obs at the episodes' starts", "next_obs[np.cumsum(lengths) - 1] = final_obs", "next_obs[np.cumsum(lengths) - lengths] = final_obs"),
+    ("an IRL default drifts in one script", "var_coef: float = 0.01", "var_coef: float = 0.02"),
 ]
 LEARNER = {
     "vlbirl_td3.py": [
@@ -54,6 +61,7 @@ LEARNER = {
         ("policy noise unclipped", "(torch.randn_like(actions) * args.policy_noise).clamp(-args.noise_clip, args.noise_clip)", "(torch.randn_like(actions) * args.policy_noise)"),
         ("actor follows -Q (ascent lost)", "actor_loss = -qf.q1(b_obs, actor(b_obs)).mean()", "actor_loss = qf.q1(b_obs, actor(b_obs)).mean()"),
         ("actor updated at every step", "if gradient_step % args.policy_frequency == 0:", "if True:"),
+        ("one gradient step fewer", "for gradient_step in range(args.gradient_steps):", "for gradient_step in range(args.gradient_steps - 1):"),
         ("Polyak toward the targets", "target.lerp_(param, args.tau)", "param.lerp_(target, args.tau)"),
         ("Polyak at rate 1 - tau", "target.lerp_(param, args.tau)", "target.lerp_(param, 1 - args.tau)"),
         ("targets never move", "target.lerp_(param, args.tau)", "pass"),
@@ -73,6 +81,7 @@ LEARNER = {
         ("Polyak at rate 1 - tau", "target.lerp_(param, args.tau)", "target.lerp_(param, 1 - args.tau)"),
         ("targets never move", "target.lerp_(param, args.tau)", "pass"),
         ("self-loops kept in the policy batch", "real = batch[0][:, -1] == 0", "real = batch[0][:, -1] >= 0"),
+        ("one gradient step fewer", "for _ in range(args.gradient_steps):", "for _ in range(args.gradient_steps - 1):"),
         ("target entropy +dim(A)", "target_entropy = -float(act_dim) if", "target_entropy = float(act_dim) if"),
         ("target entropy halved", "target_entropy = -float(act_dim) if", "target_entropy = -float(act_dim) / 2 if"),
         ("temperature loss trains the actor", "return -(log_alpha.exp() * (log_prob.detach() + target_entropy)).mean()", "return -(log_alpha.exp() * (log_prob + target_entropy)).mean()"),
@@ -85,11 +94,18 @@ LEARNER = {
         ("gae: returns are the advantages", "return advantages, advantages + values", "return advantages, advantages"),
         ("ppo: ratio unclipped", "-adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)", "-adv * ratio"),
         ("ppo: optimistic bound", "pg_loss = torch.max(-adv * ratio,", "pg_loss = torch.min(-adv * ratio,"),
+        ("ppo: one epoch", "for _ in range(args.update_epochs):", "for _ in range(1):"),
+        ("ppo: the last minibatch left out", "for start in range(0, batch_size, args.minibatch_size):", "for start in range(0, batch_size - args.minibatch_size, args.minibatch_size):"),
         ("ppo: entropy bonus sign", "loss = pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy", "loss = pg_loss + args.vf_coef * v_loss + args.ent_coef * entropy"),
         ("final figure of the last policy", 'agent.load_state_dict(best["agent"])', "pass"),
         ("best checkpoint: the worst", "if eval_returns.mean() > best_return:", "if eval_returns.mean() < best_return or best_return == -math.inf:"),
         ("reward from env in advantages", "rewards = policy_reward(reward_net, classifier, obs, actions, true_rewards, args.policy_reward)", "rewards = policy_reward(reward_net, classifier, obs, actions, true_rewards, args.policy_reward) * 0"),
         ("ceiling: learned reward in place of the env's", "return classifier(obs, actions) if kind == \"classifier\" else true_rewards", "return classifier(obs, actions)"),
+    ],
+    "collect_experts.py": [  # the recording policy: the checkpoint's deterministic action
+        ("recording: exploration noise on the actions", "return np.clip(action, env.action_space.low, env.action_space.high)", "return np.clip(action + np.random.normal(0.0, 0.1, action.shape), env.action_space.low, env.action_space.high)"),
+        ("recording: SAC's sampled action", "        mean, _ = self.head(self.trunk(obs)).chunk(2, -1)\n        return torch.tanh(mean) * self.action_scale + self.action_bias", "        return self.sample(obs)[0]"),
+        ("recording: PPO's sampled action", "return out.argmax(-1) if self.discrete else out", "return self.dist(obs).sample() if self.discrete else out"),
     ],
 }
 SCHEDULES = "tests/test_resume.py::test_each_optimizer_steps_as_often_as_its_schedule_says"
@@ -98,10 +114,13 @@ LEARNING = "tests/test_learning.py"  # Mimic, TD3 on each --policy-reward too
 FIGURES = ["tests/test_resume.py::test_the_final_figures_are_the_best_checkpoints_and_not_the_last_policys"]
 FIGURES += ["tests/test_scripts.py::test_the_summary_figures_come_from_the_returns_by_their_formulas"]
 FIGURES += ["tests/test_scripts.py::test_num_expert_episodes_keeps_exactly_the_first_episodes_and_their_returns_and_seeds"]
-TESTS = {  # each script's unit tests, and the runs that see its schedules, targets and reported figures
-    "vlbirl_td3.py": ["tests/test_losses.py", "tests/test_absorbing.py", SCHEDULES, TARGETS, *FIGURES, LEARNING],
-    "vlbirl_sac_assistive.py": ["tests/test_losses.py", "tests/test_absorbing.py", "tests/test_sac.py", SCHEDULES, TARGETS, *FIGURES],
-    "vlbirl_ppo.py": ["tests/test_losses.py", "tests/test_absorbing.py", "tests/test_ppo.py", SCHEDULES, *FIGURES],
+GRAD_PENALTY = "tests/test_scripts.py::test_the_gradient_penalty_holds_the_classifiers_gradient_near_one_between_expert_and_learner"
+COMPACT = "tests/test_shipped_demos.py::test_compact_layout_loads_as_the_full_one"
+TESTS = {  # each script's unit tests, and the runs that see its schedules, targets, options and reported figures
+    "vlbirl_td3.py": ["tests/test_losses.py", "tests/test_absorbing.py", SCHEDULES, TARGETS, GRAD_PENALTY, COMPACT, *FIGURES, LEARNING],
+    "vlbirl_sac_assistive.py": ["tests/test_losses.py", "tests/test_absorbing.py", "tests/test_sac.py", SCHEDULES, TARGETS, GRAD_PENALTY, COMPACT, *FIGURES],
+    "vlbirl_ppo.py": ["tests/test_losses.py", "tests/test_absorbing.py", "tests/test_ppo.py", SCHEDULES, COMPACT, *FIGURES],
+    "collect_experts.py": ["tests/test_scripts.py::test_the_recorded_actions_are_the_checkpoints_deterministic_ones"],
 }
 # fmt: on
 
@@ -117,7 +136,8 @@ if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:
         copy = os.path.join(tmp, "repo")
         shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns("runs", ".git", "__pycache__", ".venv*"))
-        mutations = {"all": IRL_CORE + LEARNER[cli.script], "core": IRL_CORE, "learner": LEARNER[cli.script]}[cli.part]
+        core = IRL_CORE if cli.script != "collect_experts.py" else []  # the expert trainer has no IRL core
+        mutations = {"all": core + LEARNER[cli.script], "core": core, "learner": LEARNER[cli.script]}[cli.part]
         for name, old, new in (m for m in mutations if cli.only in m[0]):
             if original.count(old) != 1:
                 print(f"skipped  {name}: its line is not in {cli.script} once", flush=True)

@@ -81,6 +81,23 @@ def test_recollect_from_checkpoint_reproduces_the_demos(tiny_demos, tmp_path):
             np.testing.assert_array_equal(a[key], b[key])
 
 
+@pytest.mark.parametrize("demos", ["tiny_demos", "tiny_discrete_demos", "tiny_sac_demos"])
+def test_the_recorded_actions_are_the_checkpoints_deterministic_ones(demos, request):
+    """Each demonstration action is the shipped checkpoint's deterministic action at the recorded observation: TD3's
+    actor, PPO's most likely action, SAC's tanh of the mean (never a sample, never with exploration noise)."""
+    path = request.getfixturevalue(demos)
+    policy, ckpt = collect_experts.load_expert(path.replace(".npz", ".pt"))
+    with np.load(path, allow_pickle=False) as f:
+        obs, actions = f["obs"], f["actions"]
+    with torch.no_grad():
+        expected = policy.act(torch.as_tensor(obs)).numpy()
+    if ckpt.get("discrete"):
+        np.testing.assert_array_equal(actions, expected)
+    else:
+        space = gym.make(ckpt["env_id"]).action_space
+        np.testing.assert_allclose(actions, np.clip(expected, space.low, space.high), rtol=0, atol=1e-5)
+
+
 def test_collect_refuses_to_overwrite(tiny_demos):
     before = os.path.getmtime(tiny_demos)
     ckpt = tiny_demos.replace(".npz", ".pt")
@@ -233,6 +250,30 @@ def test_vlbirl_td3_end_to_end(tiny_demos, tmp_path):
     assert all(np.isfinite(logged["irl/reverse_kl"]))
     best = torch.load(os.path.join(run_dir, "best.pt"), weights_only=True)
     assert {"actor", "qf", "classifier", "reward_net"} <= set(best)
+
+
+@pytest.mark.parametrize("script", ["vlbirl_td3", "vlbirl_sac_assistive"])
+def test_the_gradient_penalty_holds_the_classifiers_gradient_near_one_between_expert_and_learner(script, tiny_demos, tmp_path):
+    """--grad-penalty pulls ||grad C_theta|| toward 1 between the expert's pairs and the learner's: after 100 updates
+    the trained classifier's gradient there is near 1 (about 3 without the penalty; a penalty of the wrong sign, or
+    of ||grad||^2, drives it away from 1)."""
+    module = __import__(script)
+    flags = ["--env-id", TINY_ENV, "--total-timesteps", "400", "--learning-starts", "200", "--rollout-steps", "200"]
+    flags += ["--gradient-steps", "20", "--irl-updates", "100", "--grad-penalty", "10", "--hidden-sizes", "32", "32"]
+    flags += ["--eval-freq", "200", "--eval-episodes", "1", "--final-eval-episodes", "1"]
+    run_script(f"{script}.py", *flags, "--expert-data", tiny_demos, "--runs-dir", str(tmp_path), cwd=str(tmp_path))
+    (best,) = glob.glob(str(tmp_path / "*" / "best.pt"))
+    ckpt = torch.load(best, weights_only=True)
+    classifier = module.Classifier(5, 1, tuple(ckpt["args"]["irl_hidden_sizes"]), absorbing=True)
+    classifier.load_state_dict(ckpt["classifier"])
+    with np.load(tiny_demos, allow_pickle=False) as f:
+        e_obs, e_act = torch.as_tensor(module.with_indicator(f["obs"])), torch.as_tensor(f["actions"])
+    torch.manual_seed(0)  # the learner's pairs of the random phase: the expert's states, nearby, with uniform actions
+    l_obs, l_act = e_obs + 0.1 * torch.randn_like(e_obs) * torch.tensor([1.0] * 4 + [0.0]), torch.rand_like(e_act) * 6 - 3
+    eps = torch.rand(len(e_obs), 1)
+    obs, act = torch.lerp(l_obs, e_obs, eps).requires_grad_(True), torch.lerp(l_act, e_act, eps).requires_grad_(True)
+    norms = torch.cat(torch.autograd.grad(classifier(obs, act).sum(), (obs, act)), -1).norm(dim=-1)
+    assert 0.5 < norms.median().item() < 1.5, norms
 
 
 def test_demonstrations_no_better_than_random_actions_end_the_run_with_a_warning(tiny_demos, tmp_path):

@@ -95,20 +95,30 @@ def test_shipped_demos_fit_their_env_and_replay(path):
     assert float(data["rewards"][: data["episode_lengths"][0]].sum()) == pytest.approx(total, rel=1e-4, abs=1e-3)
 
 
-def test_compact_layout_loads_as_the_full_one(tiny_demos, tmp_path):
+LOADERS = {"td3": (vlbirl_td3, "tiny_demos"), "sac": (vlbirl_sac_assistive, "tiny_demos")}
+LOADERS["ppo"] = (vlbirl_ppo, "tiny_discrete_demos")
+
+
+@pytest.mark.parametrize("script", list(LOADERS))
+def test_compact_layout_loads_as_the_full_one(script, tmp_path, request):
+    """Each script's loader rebuilds next_obs of the compact layout (obs shifted within each episode, then its final_obs)
+    exactly as the full layout stores it, with every episode or with the first few."""
+    module, fixture = LOADERS[script]
+    demos = request.getfixturevalue(fixture)
+    with np.load(demos, allow_pickle=False) as f:
+        env_id, episodes = json.loads(str(f["meta"]))["env_id"], len(f["episode_lengths"])
     out = str(tmp_path / "compact.npz")
-    ckpt = tiny_demos.replace(".npz", ".pt")
-    flags = ("--from-checkpoint", ckpt, "--num-episodes", "3", "--compact", "--output", out)
-    run_script("collect_experts.py", "--env-id", TINY_ENV, *flags)
+    flags = ("--from-checkpoint", demos.replace(".npz", ".pt"), "--num-episodes", str(episodes), "--compact")
+    run_script("collect_experts.py", "--env-id", env_id, *flags, "--output", out)
     stored = read(out)
-    assert "next_obs" not in stored and stored["final_obs"].shape == (3, 4)
+    assert "next_obs" not in stored and len(stored["final_obs"]) == episodes
     assert json.loads(str(stored["meta"]))["layout"] == "compact"
-    env = gym.make(TINY_ENV)
-    full, small = vlbirl_td3.load_demonstrations(tiny_demos, env), vlbirl_td3.load_demonstrations(out, env)
+    env = gym.make(env_id)
+    full, small = module.load_demonstrations(demos, env), module.load_demonstrations(out, env)
+    assert not np.array_equal(full["next_obs"][:-1], full["obs"][:-1])
     for key in ("obs", "actions", "next_obs", "terminations", "truncations"):
         np.testing.assert_array_equal(full[key], small[key])
-    # and with fewer episodes kept
-    first = vlbirl_td3.load_demonstrations(out, env, num_episodes=2)
+    first = module.load_demonstrations(out, env, num_episodes=episodes - 1)  # and with fewer episodes kept
     np.testing.assert_array_equal(first["next_obs"], full["next_obs"][: len(first["obs"])])
 
 
