@@ -504,29 +504,9 @@ def td3_target(nets: tuple[RewardNet, Classifier, Actor, TwinQ], obs, actions, n
     return rewards + args.gamma * (1.0 - terminations) * next_q
 
 
-def correlation(x: np.ndarray, y: np.ndarray, rank: bool = False) -> float:
-    """Pearson's correlation, or Spearman's with `rank` (Pearson's of the ranks, ties at their average rank); NaN where
-    either side is constant (InvertedPendulum's true reward is always 1)."""
-    x, y = np.array(x, np.float64), np.array(y, np.float64)  # copies: the ranks are written into them
-    if np.ptp(x) == 0 or np.ptp(y) == 0:
-        return math.nan
-    if rank:
-        for v in (x, y):
-            _, inverse, counts = np.unique(v, return_inverse=True, return_counts=True)
-            v[:] = (np.cumsum(counts) - (counts - 1) / 2)[inverse]
-    return float(np.corrcoef(x, y)[0, 1])
-
-
-@torch.no_grad()
-def reward_agreement(reward_net: RewardNet, transitions: list[dict[str, np.ndarray]], device: torch.device) -> dict:
-    """R_phi's mean against the true reward over the given transitions together: Pearson and Spearman correlation."""
-    obs, actions, true = (np.concatenate([t[k] for t in transitions]) for k in ("obs", "actions", "rewards"))
-    mu = reward_net(*(torch.as_tensor(x, dtype=torch.float32, device=device) for x in (obs, actions)))[0].cpu().numpy()
-    return {
-        "reward_pearson": correlation(mu, true),
-        "reward_spearman": correlation(mu, true, rank=True),
-        "reward_transitions": len(true),
-    }
+def correlation(x: np.ndarray, y: np.ndarray) -> float:
+    """Pearson's correlation; NaN where either side is constant (InvertedPendulum's true reward is always 1)."""
+    return math.nan if np.ptp(x) == 0 or np.ptp(y) == 0 else float(np.corrcoef(x, y)[0, 1])
 
 
 def load_reward_net(path: str, args: Args, obs_dim: int, act_dim: int, device: torch.device) -> RewardNet:
@@ -624,39 +604,35 @@ def evaluation_seeds(demo_seeds: np.ndarray, args: Args) -> tuple[list[int], lis
 @torch.no_grad()
 def episode_returns(env_id: str, seeds: list[int], act, absorbing: bool = False, video_folder: str | None = None):
     """True return of one episode from each reset seed (its action space seeded by it too) with the actions
-    act(obs, env), and the episodes' (obs, actions, rewards); with a video folder, the first is recorded."""
+    act(obs, env); with a video folder, the first is recorded."""
     env = gym.make(env_id, render_mode="rgb_array" if video_folder else None)
     if video_folder:
         env = gym.wrappers.RecordVideo(env, video_folder, episode_trigger=lambda i: i == 0)
     if absorbing:
         env = AbsorbingIndicator(env)
-    returns, transitions = [], {"obs": [], "actions": [], "rewards": []}
+    returns = []
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         env.action_space.seed(seed)
         done, ret = False, 0.0
         while not done:
-            action = act(obs, env)
-            transitions["obs"].append(obs)
-            transitions["actions"].append(action)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            transitions["rewards"].append(float(reward))
+            obs, reward, terminated, truncated, _ = env.step(act(obs, env))
             ret += float(reward)
             done = terminated or truncated
         returns.append(ret)
     env.close()
-    return np.array(returns), {k: np.array(v) for k, v in transitions.items()}
+    return np.array(returns)
 
 
 def evaluate(actor: Actor, env_id: str, seeds: list[int], absorbing: bool = False, video_folder: str | None = None):
-    """True return of the deterministic policy, one episode from each reset seed, and its transitions."""
+    """True return of the deterministic policy, one episode from each reset seed."""
     device = actor.action_scale.device
     act = lambda obs, env: actor(torch.as_tensor(obs, dtype=torch.float32, device=device)).cpu().numpy()  # noqa: E731
     return episode_returns(env_id, seeds, act, absorbing, video_folder)
 
 
 def random_policy_returns(env_id: str, seeds: list[int], absorbing: bool = False):
-    """True return of uniformly random actions from the same starts (the 0 of the normalized score), and transitions."""
+    """True return of uniformly random actions from the same starts (the 0 of the normalized score)."""
     return episode_returns(env_id, seeds, lambda obs, env: env.action_space.sample(), absorbing)
 
 
@@ -1028,11 +1004,11 @@ if __name__ == "__main__":
 
         if global_step >= next_eval or global_step >= args.total_timesteps:
             next_eval += args.eval_freq
-            returns, _ = evaluate(actor, args.env_id, selection_seeds, absorbing)
+            returns = evaluate(actor, args.env_id, selection_seeds, absorbing)
             writer.add_scalar("eval/return_mean", returns.mean(), global_step)
             progress.eval_return = float(returns.mean())
             writer.add_scalar("eval/return_std", returns.std(), global_step)
-            writer.add_scalar("eval/ile", ile(evaluate(actor, args.env_id, ile_seeds, absorbing)[0]), global_step)
+            writer.add_scalar("eval/ile", ile(evaluate(actor, args.env_id, ile_seeds, absorbing)), global_step)
             line = f"step {global_step:>8d}  eval return {returns.mean():9.2f} +- {returns.std():7.2f}  "
             line += f"SPS {metrics['charts/SPS']:5.0f}"
             if not args.reward_checkpoint:
@@ -1054,12 +1030,8 @@ if __name__ == "__main__":
     # Final evaluation of the best checkpoint (paper, Sec. 5): 50 episodes from the demonstrations' starts
     actor.load_state_dict(best["actor"])
     video_folder = os.path.join(run_dir, "videos") if args.capture_video else None
-    returns, learner_transitions = evaluate(actor, args.env_id, final_seeds, absorbing, video_folder)
-    random_returns, random_transitions = random_policy_returns(args.env_id, final_seeds, absorbing)
-    # The best checkpoint's R_phi against the true reward, on a fixed set of transitions: the demonstrations, the
-    # random-action episodes and the final evaluation's episodes (docs/metrics.md, "Judging the learned reward")
-    reward_net.load_state_dict(best["reward_net"])
-    agreement = reward_agreement(reward_net, [demos, random_transitions, learner_transitions], device)
+    returns = evaluate(actor, args.env_id, final_seeds, absorbing, video_folder)
+    random_returns = random_policy_returns(args.env_id, final_seeds, absorbing)
     expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())
     mean, normalized = float(returns.mean()), math.nan  # the normalized score: undefined without an expert
     if expert_mean != random_mean:
@@ -1068,7 +1040,7 @@ if __name__ == "__main__":
     summary.update(eval_return_std=float(returns.std()), best_eval_return=best_return, best_step=best["global_step"])
     summary.update(expert_return_mean=expert_mean, expert_return_std=float(expert_returns.std()))
     summary.update(random_return_mean=random_mean, normalized_score=normalized, ile=ile(returns))
-    summary.update(ile_episodes=min(len(returns), len(expert_returns)), final_eval_episodes=len(returns), **agreement)
+    summary.update(ile_episodes=min(len(returns), len(expert_returns)), final_eval_episodes=len(returns))
     summary.update(sps=sps, wall_time_s=time.time() - start_time, resumed_at=resumed_at, resumed_provenance=resumed_provenance)
     summary.update(provenance=run_provenance, args=asdict(args))
     with open(os.path.join(run_dir, "summary.json"), "w") as f:

@@ -82,7 +82,8 @@ class Args:
 
 
 def load_runs(grid: str) -> list[dict]:
-    """The newest summary.json of each cell runs/{env}/{demos}/{method}/seed{n}/, with its cell's keys."""
+    """The newest summary.json of each cell runs/{env}/{demos}/{method}/seed{n}/, with its cell's keys and, for a
+    VLB-IRL run, its reward_agreement.json."""
     runs = []
     for cell in sorted(glob.glob(os.path.join(grid, "runs", "*", "*", "*", "seed*"))):
         summaries = sorted(glob.glob(os.path.join(cell, "*", "summary.json")), key=os.path.getmtime)
@@ -90,6 +91,10 @@ def load_runs(grid: str) -> list[dict]:
             continue
         with open(summaries[-1]) as f:
             summary = json.load(f)
+        agreement = os.path.join(os.path.dirname(summaries[-1]), "reward_agreement.json")  # benchmark/reward_agreement.py
+        if os.path.exists(agreement):
+            with open(agreement) as f:
+                summary |= json.load(f)
         env_id, demos, method = cell.split(os.sep)[-4:-1]
         runs.append({**summary, "demos": demos, "method": method, "run_dir": os.path.dirname(summaries[-1])})
     return runs

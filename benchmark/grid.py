@@ -47,6 +47,7 @@ SAME_SCRIPT = {
     "oracle": ["--policy-reward", "env"],
 }
 DEPENDS = {"vlbirl_transfer": "vlbirl", "airl_transfer": "airl"}
+VLBIRL = ("vlbirl", "vlbirl_transfer", *SAME_SCRIPT)  # the methods that run a VLB-IRL script, and so learn an R_phi
 DEMOS = ("optimal", "noisy", "optimal-1", "optimal-4")
 MUJOCO = ["Hopper-v4", "Walker2d-v4", "HalfCheetah-v4", "Ant-v4"]
 ASSISTIVE = ["FeedingSawyer-v1", "BedBathingSawyer-v1", "ScratchItchSawyer-v1"]
@@ -152,7 +153,7 @@ def demo_file(env_id: str, demos: str) -> str:
 def command(args: Args, env_id: str, demos: str, method: str, seed: int, steps: int) -> list[str] | None:
     """The cell's command line; None while the run it transfers a reward from has not finished."""
     cell = cell_dir(args.out, env_id, demos, method, seed)
-    if (method in SAME_SCRIPT or method in ("vlbirl", "vlbirl_transfer")) and (run_dir := stopped(cell, steps)):
+    if method in VLBIRL and (run_dir := stopped(cell, steps)):
         return [sys.executable, script_for(env_id), "--resume", run_dir]  # the run's own settings, from its resume.pt
     common = ["--env-id", env_id, "--expert-data", demo_file(env_id, demos), "--total-timesteps", str(steps)]
     common += ["--seed", str(seed), "--runs-dir", cell, "--exp-name", method, "--eval-freq", str(EVAL_FREQ[args.budget])]
@@ -164,7 +165,7 @@ def command(args: Args, env_id: str, demos: str, method: str, seed: int, steps: 
             return None
         reward = os.path.join(os.path.dirname(source), "best.pt" if method == "vlbirl_transfer" else "reward.pt")
         common += ["--reward-checkpoint", reward]
-    if method in SAME_SCRIPT or method in ("vlbirl", "vlbirl_transfer"):  # the VLB-IRL script, one flag apart
+    if method in VLBIRL:  # the VLB-IRL script, one flag apart
         return [sys.executable, script_for(env_id), *common, *SAME_SCRIPT.get(method, [])]
     if method == "iq_learn":
         return [sys.executable, "benchmark/iq_learn.py", *common]
@@ -327,6 +328,11 @@ if __name__ == "__main__":
                     status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see its log.txt)"
                     if returncode != 0:
                         failed.append(cell)
+                    elif cell[2] in VLBIRL:  # R_phi against the true reward, from the run's best.pt, into its folder
+                        summary = finished(cell_dir(args.out, *cell), args.steps or BUDGETS[args.budget][cell[0]])
+                        with open(os.path.join(cell_dir(args.out, *cell), "log.txt"), "a") as log:
+                            agreement = [sys.executable, "benchmark/reward_agreement.py", os.path.dirname(summary)]
+                            subprocess.run(agreement, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
                     record["runs_done"] = done - len(failed)
                     save_record()
                     print(

@@ -4,6 +4,7 @@ import contextlib
 import glob
 import importlib.util
 import json
+import math
 import os
 import signal
 import sys
@@ -367,6 +368,10 @@ def test_grid_runs_a_cell_through_submitits_local_executor_and_resumes(tmp_path)
     (summary,) = glob.glob(os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1), "*", "summary.json"))
     with open(summary) as f:
         assert json.load(f)["total_timesteps"] == 600
+    with open(os.path.join(os.path.dirname(summary), "reward_agreement.json")) as f:  # R_phi's agreement, after the run
+        assert json.load(f)["reward_transitions"] > 0
+    (run,) = aggregate.load_runs(out)
+    assert run["reward_transitions"] > 0 and math.isnan(run["reward_pearson"])  # InvertedPendulum's reward is constant
     assert glob.glob(os.path.join(out, "submitit", "*_result.pkl"))  # it went through submitit's job machinery
     assert run_script("benchmark/grid.py", *flags).stdout.splitlines()[0] == f"0 runs to go in {out}"
 

@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 import torch
-from conftest import CONTINUOUS_ARM_ENV, DISCRETE_ENV, TINY_ENV, error_line, run_script, scalars
+from conftest import CONTINUOUS_ARM_ENV, DISCRETE_ENV, ROOT, TINY_ENV, error_line, run_script, scalars
 from scipy.stats import pearsonr, spearmanr
 
 import vlbirl_ppo
@@ -35,33 +35,32 @@ SCRIPTS = {"td3": ("vlbirl_td3.py", TD3, "tiny_demos"), "ppo": ("vlbirl_ppo.py",
 SCRIPTS["sac"] = ("vlbirl_sac_assistive.py", SAC, "tiny_sac_demos")
 
 
-@pytest.mark.parametrize("module", MODULES, ids=lambda m: m.__name__)
+def load_tool():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reward_agreement", os.path.join(ROOT, "benchmark", "reward_agreement.py"))
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
+
+
+@pytest.mark.parametrize("module", [*MODULES, "benchmark/reward_agreement.py"], ids=lambda m: getattr(m, "__name__", m))
 def test_correlations_match_scipy(module):
+    """Pearson's (each script's irl/reward_true_corr) and, in the agreement tool, Spearman's, against scipy's."""
+    module = load_tool() if isinstance(module, str) else module
     rng = np.random.default_rng(0)
     x = rng.integers(0, 5, 200).astype(float)  # many ties
     y = x + rng.normal(0, 2, 200)
     x_given, y_given = x.copy(), y.copy()
     assert module.correlation(x, y) == pytest.approx(pearsonr(x, y)[0], abs=1e-12)
-    assert module.correlation(x, y, rank=True) == pytest.approx(spearmanr(x, y)[0], abs=1e-12)
-    assert np.array_equal(x, x_given) and np.array_equal(y, y_given)  # the caller's arrays, not their ranks
-    # a monotone but nonlinear learned reward agrees perfectly in rank, not linearly
-    assert module.correlation(np.exp(3 * y), y, rank=True) == pytest.approx(1.0)
     assert module.correlation(np.exp(3 * y), y) < 0.9
     assert np.isnan(module.correlation(np.ones(5), np.arange(5.0)))  # a constant true reward (InvertedPendulum)
-    assert np.isnan(module.correlation(np.arange(5.0), np.ones(5), rank=True))
-
-
-def test_reward_agreement_is_over_all_given_transitions():
-    torch.manual_seed(0)
-    net = vlbirl_td3.RewardNet(3, 2, (8,))
-    a = {"obs": np.random.randn(10, 3), "actions": np.random.randn(10, 2)}
-    b = {"obs": np.random.randn(5, 3), "actions": np.random.randn(5, 2)}
-    with torch.no_grad():  # the true reward here is a monotone function of the learned one
-        for t in (a, b):
-            t["rewards"] = np.tanh(net(torch.as_tensor(t["obs"]).float(), torch.as_tensor(t["actions"]).float())[0].numpy())
-    out = vlbirl_td3.reward_agreement(net, [a, b], torch.device("cpu"))
-    assert out["reward_transitions"] == 15
-    assert out["reward_spearman"] == pytest.approx(1.0) and 0.9 < out["reward_pearson"] <= 1.0 + 1e-9
+    if module.__name__ == "reward_agreement":
+        assert module.correlation(x, y, rank=True) == pytest.approx(spearmanr(x, y)[0], abs=1e-12)
+        assert np.array_equal(x, x_given) and np.array_equal(y, y_given)  # the caller's arrays, not their ranks
+        # a monotone but nonlinear learned reward agrees perfectly in rank, not linearly
+        assert module.correlation(np.exp(3 * y), y, rank=True) == pytest.approx(1.0)
+        assert np.isnan(module.correlation(np.arange(5.0), np.ones(5), rank=True))
 
 
 def run(script: str, flags: tuple, demos: str, runs, *extra: str) -> tuple[str, dict]:
@@ -76,20 +75,10 @@ def test_reward_transfer_trains_a_fresh_learner_on_the_frozen_reward(learner, re
     script, flags, fixture = SCRIPTS[learner]
     demos = request.getfixturevalue(fixture)
     source_dir, source = run(script, flags, demos, tmp_path / "irl")
-    with np.load(demos, allow_pickle=False) as f:
-        demo_rows = len(f["obs"])
-    # the agreement covers the demonstrations, the random-action episodes and the final evaluation's episodes
-    assert source["reward_transitions"] > demo_rows + 2
-    for key in ("reward_pearson", "reward_spearman"):
-        if learner == "td3":  # InvertedPendulum's true reward is 1 at every step: no correlation is defined
-            assert np.isnan(source[key]), key
-        else:  # LunarLander's and Reacher's vary: a correlation, of some sign
-            assert np.isfinite(source[key]) and -1.0 <= source[key] <= 1.0, key
-
     source_reward = torch.load(os.path.join(source_dir, "best.pt"), weights_only=True)["reward_net"]
     ckpt = os.path.join(source_dir, "best.pt")
     run_dir, summary = run(script, flags, demos, tmp_path / "transfer", "--reward-checkpoint", ckpt, "--seed", "2")
-    assert summary["args"]["reward_checkpoint"] == ckpt and "reward_pearson" in summary
+    assert summary["args"]["reward_checkpoint"] == ckpt
     transferred = torch.load(os.path.join(run_dir, "best.pt"), weights_only=True)
     for name, tensor in source_reward.items():  # no reward updates: R_phi is the checkpoint's, bit for bit
         torch.testing.assert_close(transferred["reward_net"][name], tensor, rtol=0, atol=0)
@@ -113,3 +102,33 @@ def test_reward_checkpoint_errors(tiny_demos, tiny_sac_demos, tmp_path):
     line = error_line("vlbirl_sac_assistive.py", *sac, "--reward-checkpoint", os.path.join(source_dir, "best.pt"))
     assert f"learned on {TINY_ENV}, not on {CONTINUOUS_ARM_ENV}" in line
     assert not os.path.exists(tmp_path / "runs")  # bad input makes no run folder
+
+
+@pytest.mark.parametrize("learner", ["td3", "ppo", "sac"])
+def test_the_agreement_tool_scores_a_runs_best_reward_on_the_demonstrations_random_and_learner_episodes(
+    learner, request, tmp_path
+):
+    """benchmark/reward_agreement.py RUN_DIR: R_phi of best.pt against the true reward over the demonstrations, one
+    random-action episode and one best-policy episode from each final start; written once to
+    RUN_DIR/reward_agreement.json and read back, never overwritten."""
+    script, flags, fixture = SCRIPTS[learner]
+    demos = request.getfixturevalue(fixture)
+    run_dir, summary = run(script, flags, demos, tmp_path)
+    tool = load_tool()
+    agreement = tool.reward_agreement(run_dir)
+    with np.load(demos, allow_pickle=False) as f:
+        demo_rows, final_episodes = len(f["obs"]), summary["final_eval_episodes"]
+    assert agreement["reward_transitions"] >= demo_rows + 2 * final_episodes and agreement["best_step"] > 0
+    for key in ("reward_pearson", "reward_spearman"):
+        if learner == "td3":  # InvertedPendulum's true reward is 1 at every step: no correlation is defined
+            assert np.isnan(agreement[key]), key
+        else:  # LunarLander's and Reacher's vary: a correlation, of some sign
+            assert np.isfinite(agreement[key]) and -1.0 <= agreement[key] <= 1.0, key
+    run_script("benchmark/reward_agreement.py", run_dir)
+    out = os.path.join(run_dir, "reward_agreement.json")
+    with open(out) as f:
+        assert json.load(f)["reward_transitions"] == agreement["reward_transitions"]
+    with open(out, "w") as f:
+        json.dump({"reward_pearson": 0.5}, f)
+    assert "reward_pearson 0.5" in run_script("benchmark/reward_agreement.py", run_dir).stdout  # read, not overwritten
+    assert "holds no best.pt" in error_line("benchmark/reward_agreement.py", str(tmp_path))

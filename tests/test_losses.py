@@ -343,7 +343,7 @@ def definitions(module) -> dict[str, str]:
 
 
 # a script's own version of a name that the others have too: its learner, settings, env, and evaluation of its policy
-OWN_DEFINITIONS = {"Args", "POSITIVE", "resolve_defaults", "make_env", "Actor", "TwinQ", "evaluate", "reward_agreement"}
+OWN_DEFINITIONS = {"Args", "POSITIVE", "resolve_defaults", "make_env", "Actor", "TwinQ", "evaluate"}
 OWN_DEFINITIONS |= {"load_demonstrations", "episode_returns", "random_policy_returns"}  # the next test compares them
 
 
