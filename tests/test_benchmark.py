@@ -604,3 +604,22 @@ def test_baseline_dones_are_the_terminations_of_demos_that_also_have_truncations
         assert data["truncations"].sum() == 2
         np.testing.assert_array_equal(transitions.dones, data["terminations"])
         assert transitions.dones.sum() == (2 if kind == "both" else 0)
+
+
+def test_same_numbers_tells_two_runs_apart_by_any_number_but_their_timing(tmp_path):
+    """benchmark/same_numbers.py: identical runs pass (NaN equal to NaN, SPS and wall time left out); a changed
+    summary figure or scalar point fails, named."""
+    for name, ret, point in (("a", 1.5, 0.25), ("b", 1.5, 0.25), ("c", 1.5, 0.5), ("d", 2.5, 0.25)):
+        os.makedirs(tmp_path / name)
+        with open(tmp_path / name / "summary.json", "w") as f:
+            json.dump({"eval_return_mean": ret, "reward_pearson": math.nan, "sps": len(name) * ret, "args": {}}, f)
+        with SummaryWriter(str(tmp_path / name)) as writer:
+            writer.add_scalar("irl/reverse_kl", point, 1000)
+            writer.add_scalar("irl/reward_true_corr", math.nan, 1000)
+            writer.add_scalar("charts/SPS", 100 * point, 1000)
+    same = run_script("benchmark/same_numbers.py", str(tmp_path / "a"), str(tmp_path / "b"))
+    assert "no number differs" in same.stdout and "summary numbers in both: 2; scalar tags in both: 2, 2 points" in same.stdout
+    scalar = run_script("benchmark/same_numbers.py", str(tmp_path / "a"), str(tmp_path / "c"), check=False)
+    assert scalar.returncode == 1 and "scalar irl/reverse_kl differs" in scalar.stdout
+    summary = run_script("benchmark/same_numbers.py", str(tmp_path / "a"), str(tmp_path / "d"), check=False)
+    assert summary.returncode == 1 and "summary eval_return_mean: 1.5 -> 2.5" in summary.stdout
