@@ -18,7 +18,7 @@ ITERATION = {"vlbirl_td3.py": 500, "vlbirl_sac_assistive.py": 500, "vlbirl_ppo.p
 FLAGS = {
     "vlbirl_td3.py": ("--rollout-steps", "500", "--gradient-steps", "50", "--learning-starts", "500"),
     "vlbirl_sac_assistive.py": ("--rollout-steps", "500", "--gradient-steps", "50", "--learning-starts", "500"),
-    "vlbirl_ppo.py": ("--num-envs", "2", "--num-steps", "256", "--update-epochs", "1"),
+    "vlbirl_ppo.py": ("--num-envs", "2", "--num-steps", "256", "--update-epochs", "2"),
 }
 SCRIPTS = list(FLAGS)
 
@@ -154,7 +154,7 @@ def test_the_final_figures_are_the_best_checkpoints_and_not_the_last_policys(scr
 
 
 # optimizer steps of two update iterations, from each script's FLAGS: TD3 50 critic and 25 actor steps an iteration
-# (--policy-frequency 2), SAC 50 of each and of the temperature, PPO one epoch of 6 minibatches (512 / 100); C_theta
+# (--policy-frequency 2), SAC 50 of each and of the temperature, PPO two epochs of 6 minibatches (512 / 100); C_theta
 # and R_phi 3 each (--irl-updates 3), and 5 more in the first iteration (--irl-warmup 5)
 IRL_SCHEDULE = ("--irl-updates", "3", "--irl-warmup", "5")
 STEPS = {
@@ -162,7 +162,7 @@ STEPS = {
     "vlbirl_sac_assistive.py": dict(
         qf_optimizer=100, actor_optimizer=100, alpha_optimizer=100, classifier_optimizer=11, reward_optimizer=11
     ),
-    "vlbirl_ppo.py": dict(optimizer=12, classifier_optimizer=11, reward_optimizer=11),
+    "vlbirl_ppo.py": dict(optimizer=24, classifier_optimizer=11, reward_optimizer=11),
 }
 
 
