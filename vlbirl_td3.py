@@ -110,7 +110,7 @@ class Args:
     """expert and learner minibatch size of each classifier and reward update (each side)"""
     irl_updates: int = 100
     """classifier and reward updates per iteration (Algorithm 1, lines 5-8)"""
-    irl_warmup: int = 0
+    irl_warmup: int = 900
     """more classifier and reward updates in the first iteration, before the learner's first (docs/paper.md, "warm-up")"""
     reward_checkpoint: Annotated[str | None, shown("off", "PATH")] = None
     """reward transfer: a fresh learner on the frozen R_phi of a VLB-IRL run's best.pt (Algorithm 1 without 5-8)"""

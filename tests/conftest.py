@@ -15,6 +15,7 @@ sys.path.insert(0, ROOT)
 torch.set_num_threads(1)  # one core per test process: `pytest -n auto` runs one process per core
 
 TINY_ENV = "InvertedPendulum-v4"
+VLBIRL_SCRIPTS = ("vlbirl_td3.py", "vlbirl_ppo.py", "vlbirl_sac_assistive.py")
 
 
 def tracked_changes() -> bytes | None:
@@ -42,7 +43,10 @@ def run_script(
     script: str, *args: str, cwd: str | None = None, check: bool = True, env: dict | None = None
 ) -> subprocess.CompletedProcess:
     """Run one of the project's scripts as a user would, on one torch thread, and return what it printed; `env`
-    adds environment variables."""
+    adds environment variables. A VLB-IRL run starts without the warm-up unless the test gives --irl-warmup (its 900
+    more classifier and reward updates cost a tiny run seconds: the schedule test gives it) or resumes a run."""
+    if script in VLBIRL_SCRIPTS and "--irl-warmup" not in args and "--resume" not in args:
+        args = (*args, "--irl-warmup", "0")
     env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning", **(env or {})}
     proc = subprocess.run(
         [sys.executable, os.path.join(ROOT, script), *args], cwd=cwd or ROOT, env=env, capture_output=True, text=True

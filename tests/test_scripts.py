@@ -402,6 +402,7 @@ def test_bad_numbers_and_a_missing_wandb_are_one_line_before_any_run_folder(scri
     assert error_line(name, *common, "--total-timesteps", "0", "--eval-episodes", "0") == (
         "error: --total-timesteps 0, --eval-episodes 0: each must be at least 1"
     )  # not --learning-starts, which the user never gave
+    assert error_line(name, *common, "--irl-warmup", "-1") == "error: --irl-warmup -1 must be at least 0"
     try:
         import wandb  # noqa: F401
     except ImportError:
