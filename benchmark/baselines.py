@@ -39,7 +39,8 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from vlbirl_td3 import correlation, evaluation_seeds, provenance  # noqa: E402  (the VLB-IRL scripts' protocol, not a copy)
+from benchmark.reward_agreement import correlation  # noqa: E402  (Pearson's and Spearman's, as for VLB-IRL's reward)
+from vlbirl_td3 import evaluation_seeds, provenance  # noqa: E402  (the VLB-IRL scripts' protocol, not a copy)
 
 try:
     from imitation.algorithms.adversarial.airl import AIRL

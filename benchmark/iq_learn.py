@@ -36,7 +36,8 @@ from torch.utils.tensorboard import SummaryWriter
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmark.baselines import episode_returns, fail, load_demos, shown  # noqa: E402  (the baselines' helpers)
-from vlbirl_td3 import correlation, evaluation_seeds, provenance  # noqa: E402  (the VLB-IRL scripts' protocol)
+from benchmark.reward_agreement import correlation  # noqa: E402  (Pearson's and Spearman's)
+from vlbirl_td3 import evaluation_seeds, provenance  # noqa: E402  (the VLB-IRL scripts' protocol)
 
 
 @dataclass

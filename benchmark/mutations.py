@@ -11,7 +11,8 @@ mutations the test suite catches.
 
 The IRL core (the four losses, the gradient penalty, R_phi at s_abs) is the same text in the three scripts, so its
 mutations apply to each; every script adds its learner's own. Each mutation is applied to a copy of the repository in
-a temporary folder (this checkout is never touched), and pytest runs there with -x; "caught" means some test failed.
+a temporary folder (this checkout is never touched), and pytest runs there with -x; "caught" means some test failed
+(the tests run once unmutated first, and must pass: a test that fails anyway would catch every mutation).
 """
 
 import argparse
@@ -138,12 +139,15 @@ if __name__ == "__main__":
         shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns("runs", ".git", "__pycache__", ".venv*"))
         core = IRL_CORE if cli.script != "collect_experts.py" else []  # the expert trainer has no IRL core
         mutations = {"all": core + LEARNER[cli.script], "core": core, "learner": LEARNER[cli.script]}[cli.part]
+        cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+        clean = subprocess.run(cmd, cwd=copy, capture_output=True, text=True)  # a test that fails unmutated catches nothing
+        if clean.returncode:
+            sys.exit(f"error: the tests fail before any mutation; fix them first:\n{clean.stdout[-2000:]}")
         for name, old, new in (m for m in mutations if cli.only in m[0]):
             if original.count(old) != 1:
                 print(f"skipped  {name}: its line is not in {cli.script} once", flush=True)
                 continue
             with open(os.path.join(copy, cli.script), "w") as f:
                 f.write(original.replace(old, new))
-            cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
             proc = subprocess.run(cmd, cwd=copy, capture_output=True, text=True)
             print(f"{'caught' if proc.returncode else 'MISSED'}  {name}", flush=True)

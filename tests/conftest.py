@@ -39,14 +39,20 @@ def pytest_sessionfinish(session, exitstatus):
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
+def without_warmup(script: str, args: tuple) -> tuple:
+    """A test's VLB-IRL run starts without the warm-up unless it gives --irl-warmup (900 more classifier and reward
+    updates cost a tiny run seconds; the schedule test gives it) or resumes a run (which keeps its own)."""
+    if script in VLBIRL_SCRIPTS and "--irl-warmup" not in args and "--resume" not in args:
+        return (*args, "--irl-warmup", "0")
+    return args
+
+
 def run_script(
     script: str, *args: str, cwd: str | None = None, check: bool = True, env: dict | None = None
 ) -> subprocess.CompletedProcess:
     """Run one of the project's scripts as a user would, on one torch thread, and return what it printed; `env`
-    adds environment variables. A VLB-IRL run starts without the warm-up unless the test gives --irl-warmup (its 900
-    more classifier and reward updates cost a tiny run seconds: the schedule test gives it) or resumes a run."""
-    if script in VLBIRL_SCRIPTS and "--irl-warmup" not in args and "--resume" not in args:
-        args = (*args, "--irl-warmup", "0")
+    adds environment variables."""
+    args = without_warmup(script, args)
     env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning", **(env or {})}
     proc = subprocess.run(
         [sys.executable, os.path.join(ROOT, script), *args], cwd=cwd or ROOT, env=env, capture_output=True, text=True
@@ -70,7 +76,7 @@ def start_until(script: str, *args: str, until: str, cwd: str = ROOT, sigint=sig
     run in a background job that ignores it; `sigint=signal.SIG_IGN`: as a shell's background job), returned once a
     file matches the glob pattern `until` (or it has ended, or after 120 s)."""
     proc = subprocess.Popen(
-        [sys.executable, os.path.join(ROOT, script), *args],
+        [sys.executable, os.path.join(ROOT, script), *without_warmup(script, args)],
         cwd=cwd,
         env={**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"},
         stdout=subprocess.DEVNULL,

@@ -107,11 +107,9 @@ def test_make_env_builds_assistive_envs_through_the_adapter(fake_assistive_gym):
     assert truncated and not terminated
     assert info["episode"]["l"] == 200 and info["episode"]["r"] == pytest.approx(-190.0)
     # the evaluation reads the task success of each episode's last step
-    returns, successes, steps = v.episode_returns("FeedingSawyer-v1", [1, 2], lambda obs, env: np.zeros(7, np.float32))
+    returns, successes = v.episode_returns("FeedingSawyer-v1", [1, 2], lambda obs, env: np.zeros(7, np.float32))
     np.testing.assert_allclose(returns, [-190.0, -190.0])
     np.testing.assert_array_equal(successes, [1.0, 1.0])
-    # and its transitions, for the reward agreement: one row per step, rewards adding up to the returns
-    assert steps["obs"].shape[0] == steps["actions"].shape[0] == 400 and steps["rewards"].sum() == pytest.approx(-380.0)
 
 
 def test_collect_experts_uses_the_same_adapter(fake_assistive_gym):
@@ -121,7 +119,7 @@ def test_collect_experts_uses_the_same_adapter(fake_assistive_gym):
 
 
 def test_gymnasium_envs_report_no_task_success():
-    returns, successes, _ = v.episode_returns(CONTINUOUS_ARM_ENV, [0], lambda obs, env: np.zeros(2, np.float32))
+    returns, successes = v.episode_returns(CONTINUOUS_ARM_ENV, [0], lambda obs, env: np.zeros(2, np.float32))
     assert returns.shape == (1,) and np.isnan(successes).all()
 
 
