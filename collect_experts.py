@@ -157,27 +157,12 @@ class Args:
 
 
 ALGO_DEFAULTS = {
-    "td3": {"hidden_sizes": (256, 256), "learning_rate": 3e-4, "gamma": 0.99, "exploration_noise": 0.1},
-    "sac": {"hidden_sizes": (512, 512), "learning_rate": 3e-4, "gamma": 0.99, "exploration_noise": 0.2, "num_episodes": 50},
-    "ppo": {
-        "hidden_sizes": (64, 64),
-        "learning_rate": 3e-4,
-        "gamma": 0.999,
-        "num_envs": 16,
-        "num_steps": 1024,
-        "gae_lambda": 0.98,
-        "ent_coef": 0.01,
-    },
-    "a2c": {
-        "hidden_sizes": (64, 64),
-        "learning_rate": 7e-4,
-        "gamma": 0.995,
-        "num_envs": 8,
-        "num_steps": 5,
-        "gae_lambda": 1.0,
-        "ent_coef": 1e-5,
-    },
+    "td3": dict(hidden_sizes=(256, 256), learning_rate=3e-4, gamma=0.99, exploration_noise=0.1),
+    "sac": dict(hidden_sizes=(512, 512), learning_rate=3e-4, gamma=0.99, exploration_noise=0.2, num_episodes=50),
+    "ppo": dict(hidden_sizes=(64, 64), learning_rate=3e-4, gamma=0.999, num_envs=16, num_steps=1024, gae_lambda=0.98),
+    "a2c": dict(hidden_sizes=(64, 64), learning_rate=7e-4, gamma=0.995, num_envs=8, num_steps=5, gae_lambda=1.0),
 }
+ALGO_DEFAULTS["ppo"]["ent_coef"], ALGO_DEFAULTS["a2c"]["ent_coef"] = 0.01, 1e-5
 
 
 def resolve_defaults(args: Args) -> Args:
@@ -204,13 +189,8 @@ class AssistiveGymAdapter(gym.Env):
 
     def __init__(self, env, env_id: str, max_episode_steps: int = ASSISTIVE_EPISODE_STEPS):
         self.env, self.max_episode_steps, self.elapsed_steps = env, max_episode_steps, 0
-        obs_space, act_space = env.observation_space, env.action_space
-        self.observation_space = gym.spaces.Box(
-            np.asarray(obs_space.low, np.float32), np.asarray(obs_space.high, np.float32), dtype=np.float32
-        )
-        self.action_space = gym.spaces.Box(
-            np.asarray(act_space.low, np.float32), np.asarray(act_space.high, np.float32), dtype=np.float32
-        )
+        spaces = (env.observation_space, env.action_space)  # old gym's, with float64 bounds
+        self.observation_space, self.action_space = (gym.spaces.Box(np.float32(s.low), np.float32(s.high)) for s in spaces)
         self.spec = gym.envs.registration.EnvSpec(env_id, max_episode_steps=max_episode_steps)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -442,21 +422,16 @@ class ActorCritic(nn.Module):
 class ReplayBuffer:
     """Uniform replay of (s, a, r, s', terminated), preallocated on the training device."""
 
+    KEYS = ("obs", "actions", "rewards", "next_obs", "terminations")
+
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, device: torch.device):
         self.capacity, self.ptr, self.size = capacity, 0, 0
-        self.obs = torch.zeros(capacity, obs_dim, device=device)
-        self.next_obs = torch.zeros(capacity, obs_dim, device=device)
-        self.actions = torch.zeros(capacity, act_dim, device=device)
-        self.rewards = torch.zeros(capacity, device=device)
-        self.terminations = torch.zeros(capacity, device=device)
+        for key, shape in zip(self.KEYS, ((obs_dim,), (act_dim,), (), (obs_dim,), ()), strict=True):
+            setattr(self, key, torch.zeros(capacity, *shape, device=device))
 
     def add(self, obs, action, reward: float, next_obs, terminated: bool):
-        i = self.ptr
-        self.obs[i] = torch.as_tensor(obs)
-        self.actions[i] = torch.as_tensor(action)
-        self.rewards[i] = reward
-        self.next_obs[i] = torch.as_tensor(next_obs)
-        self.terminations[i] = float(terminated)
+        for key, value in zip(self.KEYS, (obs, action, reward, next_obs, float(terminated)), strict=True):
+            getattr(self, key)[self.ptr] = torch.as_tensor(value)
         self.ptr = (self.ptr + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
@@ -465,16 +440,7 @@ class ReplayBuffer:
         return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminations[idx]
 
     def state_dict(self) -> dict:
-        n = self.size
-        return dict(
-            ptr=self.ptr,
-            size=n,
-            obs=self.obs[:n].cpu(),
-            actions=self.actions[:n].cpu(),
-            rewards=self.rewards[:n].cpu(),
-            next_obs=self.next_obs[:n].cpu(),
-            terminations=self.terminations[:n].cpu(),
-        )
+        return dict(ptr=self.ptr, size=self.size, **{key: getattr(self, key)[: self.size].cpu() for key in self.KEYS})
 
     def load_state_dict(self, state: dict):
         """Rows oldest first, the newest `capacity` of them: the capacity may differ from the saved buffer's, as
@@ -482,15 +448,13 @@ class ReplayBuffer:
         n = state["size"]
         order = (torch.arange(n) + state["ptr"]) % max(n, 1)  # a full ring's oldest row is at ptr, else ptr == n
         order = order[max(0, n - self.capacity) :]
-        for key in ("obs", "actions", "rewards", "next_obs", "terminations"):
+        for key in self.KEYS:
             getattr(self, key)[: len(order)] = state[key][order]
         self.size = len(order)
         self.ptr = self.size % self.capacity
 
 
-def expert_checkpoint(
-    policy: nn.Module, args: Args, env: gym.Env, global_step: int, wall_time_s: float, eval_return: float
-) -> dict:
+def expert_checkpoint(policy: nn.Module, args: Args, env: gym.Env, global_step: int, wall_time_s: float, eval_return: float):
     """Everything needed to run the expert, in types that `torch.load(..., weights_only=True)` accepts."""
     discrete = isinstance(env.action_space, gym.spaces.Discrete)
     ckpt = {
@@ -599,16 +563,8 @@ def report_progress(step: int, total: int, sps: float, recent_returns: list[floa
 
 
 def evaluate_and_keep_best(
-    policy: nn.Module,
-    args: Args,
-    env: gym.Env,
-    step: int,
-    best_return: float,
-    best_path: str,
-    wall_time_s: float,
-    writer: SummaryWriter,
-    device: torch.device,
-) -> float:
+    policy, args: Args, env: gym.Env, step: int, best_return: float, best_path: str, wall_time_s, writer, device
+):
     """Evaluate the deterministic policy on fresh starts; save it as the best expert if it beats best_return, which
     is returned updated (and, with --keep-evaluated, as evaluated/{step}.pt either way)."""
     seeds = list(range(args.seed * 100_000 + step, args.seed * 100_000 + step + args.eval_episodes))
@@ -824,14 +780,8 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
             best_return = evaluate_and_keep_best(learner.actor, args, env, step, best_return, best_path, wall, writer, device)
         if step % args.checkpoint_freq == 0 or step == args.total_timesteps:
             state = {key: getattr(learner, key).state_dict() for key in learner.state_keys}
-            state.update(
-                buffer=rb.state_dict(),
-                global_step=step,
-                best_return=best_return,
-                wall_time_s=time_before + time.time() - start_time,
-                versions=library_versions(),
-                args=asdict(args),
-            )
+            state.update(buffer=rb.state_dict(), global_step=step, best_return=best_return, args=asdict(args))
+            state.update(wall_time_s=time_before + time.time() - start_time, versions=library_versions())
             save_atomic(state, resume_path)
     sps = (args.total_timesteps - start_step) / (time.time() - start_time)
     print(f"trained steps {start_step}-{args.total_timesteps} at SPS {sps:.0f}", flush=True)
@@ -861,12 +811,8 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
     a2c = args.algo == "a2c"
     # SAME_STEP autoreset: the step that ends an episode returns the next episode's first observation, and the
     # real last observation in info["final_obs"], which a truncated step bootstraps from.
-    envs = gym.make_vec(
-        args.env_id,
-        num_envs=args.num_envs,
-        vectorization_mode="sync",
-        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
-    )
+    same_step = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+    envs = gym.make_vec(args.env_id, num_envs=args.num_envs, vectorization_mode="sync", vector_kwargs=same_step)
     envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)  # inside the reward scaling: true episode returns
     single_env = gym.make(args.env_id)  # for the spaces the checkpoint records
     discrete = isinstance(envs.single_action_space, gym.spaces.Discrete)
@@ -980,15 +926,9 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
             )
         if global_step >= next_ckpt or global_step >= args.total_timesteps:
             next_ckpt += args.checkpoint_freq
-            state = {
-                "agent": agent.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "global_step": global_step,
-                "best_return": best_return,
-                "wall_time_s": time_before + time.time() - start_time,
-                "versions": library_versions(),
-                "args": asdict(args),
-            }
+            state = dict(agent=agent.state_dict(), optimizer=optimizer.state_dict(), global_step=global_step)
+            state.update(best_return=best_return, wall_time_s=time_before + time.time() - start_time)
+            state.update(versions=library_versions(), args=asdict(args))
             if args.normalize_reward:
                 rms = envs.return_rms
                 state["return_rms"] = {k: torch.as_tensor(getattr(rms, k)) for k in ("mean", "var", "count")}
@@ -1023,17 +963,11 @@ def record_demonstrations(policy: nn.Module, env_id: str, seeds: list[int]) -> d
             lengths.append(length)
             successes.append(info.get("task_success"))
     env.close()
-    demos = dict(
-        obs=np.asarray(data["obs"], dtype=np.float32),
-        actions=np.asarray(data["actions"], dtype=np.int64 if discrete else np.float32),
-        next_obs=np.asarray(data["next_obs"], dtype=np.float32),
-        rewards=np.asarray(data["rewards"], dtype=np.float32),
-        terminations=np.asarray(data["terminations"], dtype=bool),
-        truncations=np.asarray(data["truncations"], dtype=bool),
-        episode_returns=np.asarray(returns, dtype=np.float64),
-        episode_lengths=np.asarray(lengths, dtype=np.int64),
-        episode_seeds=np.asarray(seeds, dtype=np.int64),
-    )
+    dtypes = dict(obs=np.float32, actions=np.int64 if discrete else np.float32, next_obs=np.float32, rewards=np.float32)
+    dtypes.update(terminations=bool, truncations=bool)
+    demos = {key: np.asarray(data[key], dtype=dtype) for key, dtype in dtypes.items()}
+    demos.update(episode_returns=np.asarray(returns, np.float64), episode_lengths=np.asarray(lengths, np.int64))
+    demos["episode_seeds"] = np.asarray(seeds, np.int64)
     if None not in successes:  # Assistive Gym: whether the episode reached its task's goal
         demos["episode_success"] = np.asarray(successes, dtype=bool)
     return demos
@@ -1091,9 +1025,8 @@ def demos_to_minari(demos: dict[str, np.ndarray], dataset_id: str, env_id: str, 
         observations = np.concatenate([demos["obs"][start:end], demos["next_obs"][end - 1 : end]])
         steps = {k: list(demos[k][start:end]) for k in ("rewards", "terminations", "truncations")}
         actions = demos["actions"][start:end]
-        buffers.append(
-            EpisodeBuffer(id=i, seed=int(demos["episode_seeds"][i]), observations=observations, actions=actions, **steps)
-        )
+        seed = int(demos["episode_seeds"][i])
+        buffers.append(EpisodeBuffer(id=i, seed=seed, observations=observations, actions=actions, **steps))
     minari.create_dataset_from_buffers(dataset_id, buffers, env=env_id, algorithm_name=algo, data_format="hdf5")
 
 
@@ -1111,20 +1044,12 @@ def library_versions() -> dict[str, str]:
         return proc.stdout.strip() if proc.returncode == 0 else None
 
     commit = git("rev-parse", "HEAD")
-    versions = {
-        "git_commit": commit,
-        "git_dirty": bool(git("status", "--porcelain", "-uno")) if commit else None,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "torch": str(torch.__version__),
-        "gymnasium": gym.__version__,
-        "mujoco": mujoco.__version__,
-    }
+    versions = dict(git_commit=commit, git_dirty=bool(git("status", "--porcelain", "-uno")) if commit else None)
+    versions.update(python=platform.python_version(), numpy=np.__version__, torch=str(torch.__version__))
+    versions.update(gymnasium=gym.__version__, mujoco=mujoco.__version__)
     for package in ("gym", "pybullet", "assistive_gym"):
-        try:
+        with contextlib.suppress(importlib.metadata.PackageNotFoundError):
             versions[package] = importlib.metadata.version(package)
-        except importlib.metadata.PackageNotFoundError:
-            pass
     return versions
 
 

@@ -54,8 +54,6 @@ class Args:
     """environment steps of the learner"""
     seed: int = 1
     """seed of torch, the envs and their action spaces"""
-    torch_deterministic: bool = True
-    """cudnn's deterministic kernels (CleanRL's flag; the CPU's are deterministic already)"""
     exp_name: str = os.path.basename(__file__).removesuffix(".py")
     """the experiment name, part of the run folder"""
     runs_dir: str = "runs"
@@ -79,7 +77,7 @@ class Args:
     checkpoint_freq: int = 20_000
     """write resume.pt (everything --resume needs) every this many env steps, and at the end"""
     progress_freq: float = 10.0
-    """seconds between progress lines (step, SPS, ETA, last returns) when stdout is a terminal; 0 for none"""
+    """seconds between progress lines (step, training's SPS and ETA) when stdout is a terminal; 0 for none"""
 
     # VLB-IRL (docs/paper.md; the Appendix tables for the reward and classifier networks)
     optimality: Literal["advantage", "reward"] = "advantage"
@@ -230,12 +228,6 @@ def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
     return obs[..., :-1].contiguous() if absorbing else obs
 
 
-def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
-    """The classifier's logit or the reward (mu, log sigma) at s_abs: parameters of their own, which no real
-    state or gradient penalty constrains (docs/paper.md, "Where episodes end")."""
-    return nn.Parameter(torch.zeros(shape)) if absorbing else None
-
-
 def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, absorbing_reward, gamma: float) -> torch.Tensor:
     """V(s), with V(s_abs) = r(s_abs) / (1 - gamma) at s_abs: the exact value of a self-loop, computed from
     its reward, never learned. `absorbing_reward` None: no absorbing states."""
@@ -273,12 +265,13 @@ class Agent(nn.Module):
 
 
 class Classifier(nn.Module):
-    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. (7))."""
+    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. (7)). At s_abs, C_theta and R_phi
+    have parameters of their own, which no real state or gradient penalty constrains (docs/paper.md, "Where episodes end")."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.net = mlp([obs_dim - absorbing + act_dim, *hidden, 1], activation=nn.LeakyReLU)
-        self.absorbing, self.logit_absorbing = absorbing, absorbing_parameter((), absorbing)
+        self.absorbing, self.logit_absorbing = absorbing, nn.Parameter(torch.zeros(())) if absorbing else None
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         logits = self.net(torch.cat([env_features(obs, self.absorbing), act], -1)).squeeze(-1)
@@ -293,7 +286,7 @@ class RewardNet(nn.Module):
         self.hidden, self.absorbing = tuple(hidden), absorbing
         self.trunk = nn.Sequential(mlp([obs_dim - absorbing + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
-        self.out_absorbing = absorbing_parameter((2,), absorbing)  # mu, log sigma at s_abs
+        self.out_absorbing = nn.Parameter(torch.zeros(2)) if absorbing else None  # mu, log sigma at s_abs
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.head(self.trunk(torch.cat([env_features(obs, self.absorbing), act], -1)))
@@ -626,29 +619,6 @@ def new_run_dir(args: Args) -> tuple[str, str]:
             return run_name, os.path.join(args.runs_dir, run_name)
 
 
-class Progress:
-    """A line on a terminal every `every` seconds (none in tests, nohup or logs): the step, SPS and ETA at the rate of
-    training since its first step (none before, in the random phase), and the last episode's return and evaluation."""
-
-    def __init__(self, total: int, every: float, updates_from: int):
-        self.total, self.every, self.updates_from, self.enabled = total, every, updates_from, sys.stdout.isatty() and every > 0
-        self.last, self.start = time.time(), None
-        self.episode_return = self.eval_return = math.nan
-
-    def __call__(self, step: int):
-        now = time.time()
-        if self.start is None and step >= self.updates_from:
-            self.start = (now, step)
-        if not self.enabled or now - self.last < self.every:
-            return
-        self.last = now
-        sps = (step - self.start[1]) / (now - self.start[0]) if self.start and now > self.start[0] else 0.0
-        rate, eta = (f"{sps:5.0f}", f"{(self.total - step) / sps / 60:.1f} min") if sps > 0 else ("    -", "-")
-        episode, evaluation = (f"{x:.2f}" if math.isfinite(x) else "-" for x in (self.episode_return, self.eval_return))
-        line = f"step {step:>8d}/{self.total}  SPS {rate}  ETA {eta}  last episode {episode}  last eval {evaluation}"
-        print(line, flush=True)
-
-
 def fail(message: str):
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
@@ -776,7 +746,6 @@ if __name__ == "__main__":
         stop = args.total_timesteps // batch_size * batch_size
         print(f"note: --total-timesteps {args.total_timesteps} is no whole number of rollouts of {batch_size}: {stop} steps")
     torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.torch_threads)
     torch.set_flush_denormal(True)  # denormal floats in Adam's moments made each update about 2x slower on CPUs
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
@@ -893,12 +862,13 @@ if __name__ == "__main__":
 
     obs = torch.as_tensor(envs.reset(seed=args.seed + global_step)[0], dtype=torch.float32, device=device)
     start_time = time.time() - wall_time_before
-    progress = Progress(args.total_timesteps, args.progress_freq, 0)
+    tty, line_at, trained_from = sys.stdout.isatty() and args.progress_freq > 0, time.time(), None
     while global_step + batch_size <= args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         if sigterm():  # the iteration before has ended whole: resume.pt goes on exactly from here
             save_atomic(resume_state(), resume_path)
             print(f"SIGTERM at step {global_step}: `python {sys.argv[0]} --resume {run_dir}` goes on", file=sys.stderr)
             sys.exit(143)
+        trained_from = trained_from or (time.time(), global_step)  # the progress line's SPS and ETA: of this process
         # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi ...
         absorbed, episode_lengths = 0, []
         for t in range(args.num_steps):
@@ -921,10 +891,8 @@ if __name__ == "__main__":
             rollout["truncations"][t] = torch.as_tensor(truncated | (terminated & (not stops)), device=device)
             obs = torch.as_tensor(next_obs, dtype=torch.float32, device=device)
             global_step += args.num_envs
-            progress(global_step)
             for i in np.flatnonzero(info.get("_episode", [])):
                 writer.add_scalar("charts/episodic_return", float(info["episode"]["r"][i]), global_step)
-                progress.episode_return = float(info["episode"]["r"][i])
                 writer.add_scalar("charts/episodic_length", int(info["episode"]["l"][i]), global_step)
                 episode_lengths.append(int(info["episode"]["l"][i]))
         rollout["actions_onehot"] = one_hot(rollout["actions"], n_actions)
@@ -972,7 +940,6 @@ if __name__ == "__main__":
             advantages, returns = ppo_advantages(reward_net, classifier, rollout, args)
         b_adv, b_ret = advantages.reshape(-1), returns.reshape(-1)
         for _ in range(args.update_epochs):
-            progress(global_step)  # a line on time during the updates too
             perm = torch.randperm(batch_size, device=device)
             for start in range(0, batch_size, args.minibatch_size):
                 mb = perm[start : start + args.minibatch_size]
@@ -984,8 +951,11 @@ if __name__ == "__main__":
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
                 optimizer.step()
 
-        # once an iteration: the last updates' figures
-        progress(global_step)
+        # once an iteration: a line on a terminal every --progress-freq seconds (none in logs), the last updates' figures
+        if tty and trained_from and time.time() - line_at >= args.progress_freq:
+            line_at, sps = time.time(), (global_step - trained_from[1]) / (time.time() - trained_from[0])
+            eta = (args.total_timesteps - global_step) / sps / 60
+            print(f"step {global_step:>8d}/{args.total_timesteps}  SPS {sps:5.0f}  ETA {eta:.1f} min", flush=True)
         metrics = {"irl/reward_true_corr": correlation(l_mu.cpu().numpy(), l_true_rewards.cpu().numpy())}
         metrics["irl/learner_episode_length"] = np.mean(episode_lengths) if episode_lengths else math.nan
         if not args.reward_checkpoint:  # the last IRL update's
@@ -1011,7 +981,6 @@ if __name__ == "__main__":
             next_eval += args.eval_freq
             eval_returns = evaluate(agent, args.env_id, selection_seeds, absorbing)
             writer.add_scalar("eval/return_mean", eval_returns.mean(), global_step)
-            progress.eval_return = float(eval_returns.mean())
             writer.add_scalar("eval/return_std", eval_returns.std(), global_step)
             writer.add_scalar("eval/ile", ile(evaluate(agent, args.env_id, ile_seeds, absorbing)), global_step)
             line = f"step {global_step:>8d}  eval return {eval_returns.mean():9.2f} +- {eval_returns.std():7.2f}  "

@@ -55,8 +55,6 @@ class Args:
     """environment steps of the learner"""
     seed: int = 1
     """seed of torch, the env and its action space"""
-    torch_deterministic: bool = True
-    """cudnn's deterministic kernels (CleanRL's flag; the CPU's are deterministic already)"""
     exp_name: str = os.path.basename(__file__).removesuffix(".py")
     """the experiment name, part of the run folder"""
     runs_dir: str = "runs"
@@ -80,7 +78,7 @@ class Args:
     checkpoint_freq: int = 20_000
     """write resume.pt (everything --resume needs) every this many env steps, and at the end"""
     progress_freq: float = 10.0
-    """seconds between progress lines (step, SPS, ETA, last returns) when stdout is a terminal; 0 for none"""
+    """seconds between progress lines (step, training's SPS and ETA) when stdout is a terminal; 0 for none"""
 
     # VLB-IRL (docs/paper.md; the Appendix tables for the reward and classifier networks)
     optimality: Literal["advantage", "reward"] = "advantage"
@@ -191,13 +189,8 @@ class AssistiveGymAdapter(gym.Env):
 
     def __init__(self, env, env_id: str, max_episode_steps: int = ASSISTIVE_EPISODE_STEPS):
         self.env, self.max_episode_steps, self.elapsed_steps = env, max_episode_steps, 0
-        obs_space, act_space = env.observation_space, env.action_space
-        self.observation_space = gym.spaces.Box(
-            np.asarray(obs_space.low, np.float32), np.asarray(obs_space.high, np.float32), dtype=np.float32
-        )
-        self.action_space = gym.spaces.Box(
-            np.asarray(act_space.low, np.float32), np.asarray(act_space.high, np.float32), dtype=np.float32
-        )
+        spaces = (env.observation_space, env.action_space)  # old gym's, with float64 bounds
+        self.observation_space, self.action_space = (gym.spaces.Box(np.float32(s.low), np.float32(s.high)) for s in spaces)
         self.spec = gym.envs.registration.EnvSpec(env_id, max_episode_steps=max_episode_steps)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -296,12 +289,6 @@ def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
     return obs[..., :-1].contiguous() if absorbing else obs
 
 
-def absorbing_parameter(shape: tuple[int, ...], absorbing: bool) -> nn.Parameter | None:
-    """The classifier's logit or the reward (mu, log sigma) at s_abs: parameters of their own, which no real
-    state or gradient penalty constrains (docs/paper.md, "Where episodes end")."""
-    return nn.Parameter(torch.zeros(shape)) if absorbing else None
-
-
 def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, absorbing_reward, gamma: float) -> torch.Tensor:
     """V(s), with V(s_abs) = r(s_abs) / (1 - gamma) at s_abs: the exact value of a self-loop, computed from
     its reward, never learned. `absorbing_reward` None: no absorbing states."""
@@ -375,12 +362,13 @@ class TwinQ(nn.Module):
 
 
 class Classifier(nn.Module):
-    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. (7))."""
+    """C_theta(s, a): the logit of p(O=1 | s, a), "is this pair the expert's?" (Eq. (7)). At s_abs, C_theta and R_phi
+    have parameters of their own, which no real state or gradient penalty constrains (docs/paper.md, "Where episodes end")."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], absorbing: bool = False):
         super().__init__()
         self.net = mlp([obs_dim - absorbing + act_dim, *hidden, 1], activation=nn.LeakyReLU)
-        self.absorbing, self.logit_absorbing = absorbing, absorbing_parameter((), absorbing)
+        self.absorbing, self.logit_absorbing = absorbing, nn.Parameter(torch.zeros(())) if absorbing else None
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         logits = self.net(torch.cat([env_features(obs, self.absorbing), act], -1)).squeeze(-1)
@@ -395,7 +383,7 @@ class RewardNet(nn.Module):
         self.hidden, self.absorbing = tuple(hidden), absorbing
         self.trunk = nn.Sequential(mlp([obs_dim - absorbing + act_dim, *hidden], activation=nn.LeakyReLU), nn.LeakyReLU())
         self.head = nn.Linear(hidden[-1], 2)
-        self.out_absorbing = absorbing_parameter((2,), absorbing)  # mu, log sigma at s_abs
+        self.out_absorbing = nn.Parameter(torch.zeros(2)) if absorbing else None  # mu, log sigma at s_abs
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.head(self.trunk(torch.cat([env_features(obs, self.absorbing), act], -1)))
@@ -414,29 +402,22 @@ class RewardNet(nn.Module):
 class ReplayBuffer:
     """B of Algorithm 1, and the learner's replay: (s, a, s', terminated) and the true reward, kept only for logging."""
 
+    KEYS = ("obs", "actions", "true_rewards", "next_obs", "terminations")
+
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, device: torch.device):
         self.capacity, self.ptr, self.size = capacity, 0, 0
-        self.obs = torch.zeros(capacity, obs_dim, device=device)
-        self.next_obs = torch.zeros(capacity, obs_dim, device=device)
-        self.actions = torch.zeros(capacity, act_dim, device=device)
-        self.true_rewards = torch.zeros(capacity, device=device)
-        self.terminations = torch.zeros(capacity, device=device)
+        for key, shape in zip(self.KEYS, ((obs_dim,), (act_dim,), (), (obs_dim,), ()), strict=True):
+            setattr(self, key, torch.zeros(capacity, *shape, device=device))
 
     def add(self, obs, action, true_reward: float, next_obs, terminated: bool):
-        i = self.ptr
-        self.obs[i] = torch.as_tensor(obs)
-        self.actions[i] = torch.as_tensor(action)
-        self.true_rewards[i] = true_reward
-        self.next_obs[i] = torch.as_tensor(next_obs)
-        self.terminations[i] = float(terminated)
+        for key, value in zip(self.KEYS, (obs, action, true_reward, next_obs, float(terminated)), strict=True):
+            getattr(self, key)[self.ptr] = torch.as_tensor(value)
         self.ptr = (self.ptr + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int):
         idx = torch.randint(0, self.size, (batch_size,), device=self.obs.device)
         return self.obs[idx], self.actions[idx], self.next_obs[idx], self.terminations[idx], self.true_rewards[idx]
-
-    KEYS = ("obs", "actions", "true_rewards", "next_obs", "terminations")
 
     def state_dict(self) -> dict:
         """The stored rows, oldest first (on the CPU, for resume.pt)."""
@@ -729,29 +710,6 @@ def new_run_dir(args: Args) -> tuple[str, str]:
             return run_name, os.path.join(args.runs_dir, run_name)
 
 
-class Progress:
-    """A line on a terminal every `every` seconds (none in tests, nohup or logs): the step, SPS and ETA at the rate of
-    training since its first step (none before, in the random phase), and the last episode's return and evaluation."""
-
-    def __init__(self, total: int, every: float, updates_from: int):
-        self.total, self.every, self.updates_from, self.enabled = total, every, updates_from, sys.stdout.isatty() and every > 0
-        self.last, self.start = time.time(), None
-        self.episode_return = self.eval_return = math.nan
-
-    def __call__(self, step: int):
-        now = time.time()
-        if self.start is None and step >= self.updates_from:
-            self.start = (now, step)
-        if not self.enabled or now - self.last < self.every:
-            return
-        self.last = now
-        sps = (step - self.start[1]) / (now - self.start[0]) if self.start and now > self.start[0] else 0.0
-        rate, eta = (f"{sps:5.0f}", f"{(self.total - step) / sps / 60:.1f} min") if sps > 0 else ("    -", "-")
-        episode, evaluation = (f"{x:.2f}" if math.isfinite(x) else "-" for x in (self.episode_return, self.eval_return))
-        line = f"step {step:>8d}/{self.total}  SPS {rate}  ETA {eta}  last episode {episode}  last eval {evaluation}"
-        print(line, flush=True)
-
-
 def fail(message: str):
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
@@ -875,7 +833,6 @@ if __name__ == "__main__":
     if not 0 <= args.learning_starts < args.total_timesteps:
         fail(f"--learning-starts {args.learning_starts} must be at least 0 and below --total-timesteps {args.total_timesteps}")
     torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
     torch.set_num_threads(args.torch_threads)
     torch.set_flush_denormal(True)  # denormal floats in Adam's moments made each update about 2x slower on CPUs
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
@@ -1005,12 +962,14 @@ if __name__ == "__main__":
 
     obs, _ = env.reset(seed=args.seed + global_step)
     start_time = time.time() - wall_time_before
-    progress = Progress(args.total_timesteps, args.progress_freq, args.learning_starts)
+    tty, line_at, trained_from = sys.stdout.isatty() and args.progress_freq > 0, time.time(), None
     while global_step < args.total_timesteps:  # Algorithm 1, line 2: for each iteration
         if sigterm():  # the iteration before has ended whole: resume.pt goes on exactly from here
             save_atomic(resume_state(), resume_path)
             print(f"SIGTERM at step {global_step}: `python {sys.argv[0]} --resume {run_dir}` goes on", file=sys.stderr)
             sys.exit(143)
+        if trained_from is None and global_step >= args.learning_starts:
+            trained_from = (time.time(), global_step)  # the progress line's SPS and ETA: of training, not the random phase
         # Algorithm 1, lines 3-4: collect learner trajectories with pi_psi (a sample, plus the paper's action noise)
         episode_lengths = []
         for _ in range(min(args.rollout_steps, args.total_timesteps - global_step)):
@@ -1030,10 +989,8 @@ if __name__ == "__main__":
             obs = next_obs
 
             global_step += 1
-            progress(global_step)
             if terminated or truncated:
                 writer.add_scalar("charts/episodic_return", float(info["episode"]["r"]), global_step)
-                progress.episode_return = float(info["episode"]["r"])
                 writer.add_scalar("charts/episodic_length", int(info["episode"]["l"]), global_step)
                 episode_lengths.append(int(info["episode"]["l"]))
                 if "task_success" in info:  # Assistive Gym's count of the goal reached
@@ -1066,7 +1023,6 @@ if __name__ == "__main__":
 
         # Algorithm 1, line 9: update pi_psi by SAC on the learned reward, recomputed from R_phi at each step
         for _ in range(args.gradient_steps):
-            progress(global_step)  # a line on time during the updates too
             b_obs, b_actions, b_next_obs, b_terminations, b_true = policy_batch(rb, args.batch_size, absorbing)
             alpha = log_alpha.detach().exp()
             target_nets = (reward_net, classifier, actor, qf_target)
@@ -1082,8 +1038,11 @@ if __name__ == "__main__":
                 for target, param in zip(targets, online, strict=True):  # Polyak: target += tau (param - target)
                     target.lerp_(param, args.tau)
 
-        # once an iteration: the last updates' figures
-        progress(global_step)
+        # once an iteration: a line on a terminal every --progress-freq seconds (none in logs), the last updates' figures
+        if tty and trained_from and time.time() - line_at >= args.progress_freq:
+            line_at, sps = time.time(), (global_step - trained_from[1]) / (time.time() - trained_from[0])
+            eta = (args.total_timesteps - global_step) / sps / 60
+            print(f"step {global_step:>8d}/{args.total_timesteps}  SPS {sps:5.0f}  ETA {eta:.1f} min", flush=True)
         metrics = {"irl/reward_true_corr": correlation(l_mu.cpu().numpy(), l_true_rewards.cpu().numpy())}
         metrics["irl/learner_episode_length"] = np.mean(episode_lengths) if episode_lengths else math.nan
         if not args.reward_checkpoint:  # the last IRL update's
@@ -1108,7 +1067,6 @@ if __name__ == "__main__":
             next_eval += args.eval_freq
             returns, successes = evaluate(actor, args.env_id, selection_seeds, absorbing)
             writer.add_scalar("eval/return_mean", returns.mean(), global_step)
-            progress.eval_return = float(returns.mean())
             writer.add_scalar("eval/return_std", returns.std(), global_step)
             writer.add_scalar("eval/ile", ile(evaluate(actor, args.env_id, ile_seeds, absorbing)[0]), global_step)
             if not np.isnan(successes).all():

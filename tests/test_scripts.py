@@ -500,30 +500,6 @@ def test_collect_actor_critic_runs_through_every_way_an_episode_ends(algo, kind,
     assert truncations[[4, 9]].all() == (kind != "terminates")
 
 
-def test_progress_eta_is_at_the_rate_of_training_not_of_the_random_phase(monkeypatch, capsys):
-    """The random phase steps at 1000/s and training at 10/s: the ETA must be training's, not the average since start."""
-    import vlbirl_td3
-
-    clock = [0.0]
-    monkeypatch.setattr(vlbirl_td3.time, "time", lambda: clock[0])
-    monkeypatch.setattr(vlbirl_td3.sys.stdout, "isatty", lambda: True)
-    progress = vlbirl_td3.Progress(total=20_000, every=10.0, updates_from=10_000)
-    lines = []
-    for t in range(0, 131):  # 10 s of random actions (10k steps), then 120 s of training at 10 steps a second
-        clock[0] = float(t)
-        progress(min(t, 10) * 1000 + max(0, t - 10) * 10)
-        lines += capsys.readouterr().out.splitlines()
-    assert len(lines) == 13 and lines[0].startswith("step    10000/20000")  # one line every 10 s, the first at 10 s
-    assert lines[0].endswith("SPS     -  ETA -  last episode -  last eval -")  # training has only begun: no rate yet
-    etas = [line.split("ETA ")[1].split("  ")[0] for line in lines]
-    assert all(eta == f"{(20_000 - 10_000 - 100 * i) / 10 / 60:.1f} min" for i, eta in enumerate(etas[1:], 1))
-    assert etas[-1] == "14.7 min" and " SPS    10 " in lines[-1]  # at 10 steps a second (the average since the start: 1.7 min)
-    progress.episode_return, progress.eval_return = 12.345, float("nan")
-    clock[0] = 140.0
-    progress(11_300)
-    assert capsys.readouterr().out.rstrip().endswith("last episode 12.35  last eval -")
-
-
 def test_progress_lines_go_to_a_terminal_and_nowhere_else(tiny_demos, tmp_path):
     import pty
     import re
@@ -548,7 +524,9 @@ def test_progress_lines_go_to_a_terminal_and_nowhere_else(tiny_demos, tmp_path):
         out += chunk
     assert proc.wait() == 0
     text = out.decode()
-    assert re.search(r"step +\d+/600 +SPS +\d+ +ETA ", text) and "note: InvertedPendulum-v4, not the newer -v5" in text
+    lines = re.findall(r"step +(\d+)/600 +SPS +(\d+) +ETA ([\d.]+) min", text)
+    assert lines and "note: InvertedPendulum-v4, not the newer -v5" in text
+    assert all(int(step) > 200 for step, _, _ in lines)  # none in the random phase (--learning-starts 200): training's rate
     # through a pipe, with every warning shown: no progress lines, and gymnasium's v4 warning not once per env made
     warnings_on = {"PYTHONWARNINGS": "default"}
     piped_flags = (*flags, "--runs-dir", str(tmp_path / "pipe"), "--cuda")  # --cuda on this CPU build: a note
