@@ -597,6 +597,20 @@ def twin_q_loss(qf: TwinQ, obs, actions, target_q) -> torch.Tensor:
     return F.mse_loss(qf(obs, actions), target_q.expand(2, -1), reduction="none").mean(1).sum()
 
 
+def optimize(optimizer: torch.optim.Optimizer, loss: torch.Tensor):
+    """One gradient step of the optimizer's parameters on the loss."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+
+
+@torch.no_grad()
+def polyak(targets: list[torch.Tensor], online: list[torch.Tensor], tau: float):
+    """target += tau (online - target), each target network's parameter towards its online one."""
+    for target, param in zip(targets, online, strict=True):
+        target.lerp_(param, tau)
+
+
 def with_action_noise(actions: torch.Tensor, std: float, actor: nn.Module, low, high) -> torch.Tensor:
     """Gaussian exploration noise of `std` half action ranges, clipped to the action box."""
     return (actions + torch.randn_like(actions) * std * actor.action_scale).clamp(low, high)
@@ -633,17 +647,12 @@ class TD3:
     def update(self, batch, step: int) -> dict[str, torch.Tensor]:
         args, (obs, actions, rewards, next_obs, terminations) = self.args, batch
         qf_loss = twin_q_loss(self.qf, obs, actions, self.target(rewards, next_obs, terminations))
-        self.qf_optimizer.zero_grad(set_to_none=True)
-        qf_loss.backward()
-        self.qf_optimizer.step()
+        optimize(self.qf_optimizer, qf_loss)
         losses = {"losses/qf_loss": qf_loss}
         if step % args.policy_frequency == 0:
             actor_loss = -self.qf.q1(obs, self.actor(obs)).mean()  # TD3's actor follows Q1 only
-            self.actor_optimizer.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_optimizer.step()
-            with torch.no_grad():
-                torch._foreach_lerp_(self.targets, self.online, args.tau)
+            optimize(self.actor_optimizer, actor_loss)
+            polyak(self.targets, self.online, args.tau)
             losses["losses/actor_loss"] = actor_loss
         return losses
 
@@ -690,25 +699,18 @@ class SAC:
         args, (obs, actions, rewards, next_obs, terminations) = self.args, batch
         alpha = self.temperature.log_alpha.detach().exp()
         qf_loss = twin_q_loss(self.qf, obs, actions, self.target(rewards, next_obs, terminations, alpha))
-        self.qf_optimizer.zero_grad(set_to_none=True)
-        qf_loss.backward()
-        self.qf_optimizer.step()
+        optimize(self.qf_optimizer, qf_loss)
         new_actions, log_prob = self.actor.sample(obs)
         self.qf.requires_grad_(False)  # gradients reach the actor through a, not the critics' weights (a third fewer FLOPs)
         actor_loss = (alpha * log_prob - self.qf(obs, new_actions).min(0).values).mean()
         self.qf.requires_grad_(True)
-        self.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
-        self.actor_optimizer.step()
+        optimize(self.actor_optimizer, actor_loss)
         losses = {"losses/qf_loss": qf_loss, "losses/actor_loss": actor_loss, "losses/alpha": alpha}
         if args.autotune:
             alpha_loss = -(self.temperature.log_alpha.exp() * (log_prob.detach() + self.target_entropy)).mean()
-            self.alpha_optimizer.zero_grad(set_to_none=True)
-            alpha_loss.backward()
-            self.alpha_optimizer.step()
+            optimize(self.alpha_optimizer, alpha_loss)
             losses["losses/alpha_loss"] = alpha_loss
-        with torch.no_grad():
-            torch._foreach_lerp_(self.targets, self.online, args.tau)
+        polyak(self.targets, self.online, args.tau)
         return losses
 
 
