@@ -169,13 +169,8 @@ def make_env(env_id: str, num_envs: int, seed: int, absorbing: bool) -> gym.vect
     """A vector of environments that records episode statistics. SAME_STEP autoreset: the step that ends an episode
     returns the next episode's first observation, and the real last one in info["final_obs"]. With absorbing states,
     every observation carries the absorbing indicator."""
-    envs = gym.make_vec(
-        env_id,
-        num_envs=num_envs,
-        vectorization_mode="sync",
-        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
-        wrappers=[AbsorbingIndicator] if absorbing else None,
-    )
+    same_step, wrappers = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}, [AbsorbingIndicator] if absorbing else None
+    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync", vector_kwargs=same_step, wrappers=wrappers)
     envs = gym.wrappers.vector.RecordEpisodeStatistics(envs)
     envs.action_space.seed(seed)
     return envs
@@ -306,32 +301,25 @@ class RolloutFIFO:
     """B of Algorithm 1: a FIFO of past learner rollouts, (s, a one-hot, s', terminated) and the true reward (kept only
     for logging), from which the classifier and reward net draw i.i.d. minibatches (Appendix: no forgetting)."""
 
+    KEYS = ("obs", "actions", "true_rewards", "next_obs", "terminations")
+
     def __init__(self, capacity: int, obs_dim: int, n_actions: int, device: torch.device):
         self.capacity, self.ptr, self.size = capacity, 0, 0
-        self.obs = torch.zeros(capacity, obs_dim, device=device)
-        self.next_obs = torch.zeros(capacity, obs_dim, device=device)
-        self.actions = torch.zeros(capacity, n_actions, device=device)
-        self.true_rewards = torch.zeros(capacity, device=device)
-        self.terminations = torch.zeros(capacity, device=device)
+        for key, shape in zip(self.KEYS, ((obs_dim,), (n_actions,), (), (obs_dim,), ()), strict=True):
+            setattr(self, key, torch.zeros(capacity, *shape, device=device))
 
     def add(self, obs, actions, true_rewards, next_obs, terminations):
         """Add a batch of transitions, overwriting the oldest ones once full."""
         n = len(obs)
         idx = (self.ptr + torch.arange(n, device=self.obs.device)) % self.capacity
-        for key, val in zip(
-            ("obs", "actions", "true_rewards", "next_obs", "terminations"),
-            (obs, actions, true_rewards, next_obs, terminations),
-            strict=True,
-        ):
-            getattr(self, key)[idx] = val
+        for key, value in zip(self.KEYS, (obs, actions, true_rewards, next_obs, terminations), strict=True):
+            getattr(self, key)[idx] = value
         self.ptr = (self.ptr + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
     def sample(self, batch_size: int):
         idx = torch.randint(0, self.size, (batch_size,), device=self.obs.device)
         return self.obs[idx], self.actions[idx], self.next_obs[idx], self.terminations[idx], self.true_rewards[idx]
-
-    KEYS = ("obs", "actions", "true_rewards", "next_obs", "terminations")
 
     def state_dict(self) -> dict:
         """The stored rows, oldest first (on the CPU, for resume.pt)."""
@@ -451,9 +439,8 @@ def ppo_advantages(reward_net: RewardNet, classifier: Classifier, rollout: dict[
     """PPO's advantages and returns from `policy_reward`, recomputed after the IRL updates (Algorithm 1, line 9)."""
     obs, actions, true_rewards = rollout["obs"], rollout["actions_onehot"], rollout["true_rewards"]
     rewards = policy_reward(reward_net, classifier, obs, actions, true_rewards, args.policy_reward)
-    return gae(
-        rewards, *(rollout[k] for k in ("values", "next_values", "terminations", "truncations")), args.gamma, args.gae_lambda
-    )
+    values_and_ends = (rollout[k] for k in ("values", "next_values", "terminations", "truncations"))
+    return gae(rewards, *values_and_ends, args.gamma, args.gae_lambda)
 
 
 def ppo_loss(agent: Agent, obs, actions, old_logp, advantages, returns, args) -> tuple[torch.Tensor, dict]:
@@ -466,13 +453,10 @@ def ppo_loss(agent: Agent, obs, actions, old_logp, advantages, returns, args) ->
     v_loss = 0.5 * (agent.value(obs) - returns).pow(2).mean()
     entropy = dist.entropy().mean()
     loss = pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy
-    return loss, {
-        "losses/policy_loss": pg_loss.detach(),
-        "losses/value_loss": v_loss.detach(),
-        "losses/entropy": entropy.detach(),
-        "losses/approx_kl": ((ratio - 1) - log_ratio).mean().detach(),  # CleanRL's estimator of KL(old || new)
-        "losses/clipfrac": ((ratio - 1).abs() > args.clip_coef).float().mean(),
-    }
+    approx_kl = ((ratio - 1) - log_ratio).mean()  # CleanRL's estimator of KL(old || new)
+    info = dict(policy_loss=pg_loss, value_loss=v_loss, entropy=entropy, approx_kl=approx_kl)
+    info["clipfrac"] = ((ratio - 1).abs() > args.clip_coef).float().mean()
+    return loss, {f"losses/{k}": v.detach() for k, v in info.items()}
 
 
 def correlation(x: np.ndarray, y: np.ndarray) -> float:
@@ -806,9 +790,8 @@ if __name__ == "__main__":
 
     def value(obs: torch.Tensor) -> torch.Tensor:
         """V(s), PPO's critic, the V of Eq. (10) and of GAE (computed at s_abs from PPO's reward there)."""
-        return with_absorbing_value(
-            agent.value(obs), obs, absorbing_reward(reward_net, classifier, args.policy_reward), args.gamma
-        )
+        r_abs = absorbing_reward(reward_net, classifier, args.policy_reward)
+        return with_absorbing_value(agent.value(obs), obs, r_abs, args.gamma)
 
     def checkpoint(step: int) -> dict:
         """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
@@ -824,12 +807,9 @@ if __name__ == "__main__":
         return float(np.linalg.norm(expert_returns[:n] - returns[:n]))
 
     shape = (args.num_steps, args.num_envs)
-    rollout = {
-        k: torch.zeros(shape, device=device)
-        for k in ("actions", "logp", "values", "true_rewards", "terminations", "truncations")
-    }
-    rollout["obs"] = torch.zeros(*shape, obs_dim, device=device)
-    rollout["next_obs"] = torch.zeros(*shape, obs_dim, device=device)
+    keys = ("actions", "logp", "values", "true_rewards", "terminations", "truncations")
+    rollout = {k: torch.zeros(shape, device=device) for k in keys}
+    rollout.update(obs=torch.zeros(*shape, obs_dim, device=device), next_obs=torch.zeros(*shape, obs_dim, device=device))
 
     best_path, resume_path = os.path.join(run_dir, "best.pt"), os.path.join(run_dir, "resume.pt")
     best_return, best = -math.inf, checkpoint(0)
@@ -903,14 +883,8 @@ if __name__ == "__main__":
         # ... and add them to B, with the self-loop (s_abs, a_0, s_abs) of each true termination
         rb.add(flat["obs"], flat["actions_onehot"], flat["true_rewards"], flat["next_obs"], flat["terminations"])
         if absorbed:
-            loops = s_abs.expand(absorbed, -1)
-            rb.add(
-                loops,
-                a_0.expand(absorbed, -1),
-                torch.zeros(absorbed, device=device),
-                loops,
-                torch.zeros(absorbed, device=device),
-            )
+            loops, zeros = s_abs.expand(absorbed, -1), torch.zeros(absorbed, device=device)
+            rb.add(loops, a_0.expand(absorbed, -1), zeros, loops, zeros)
 
         first = global_step == batch_size  # the first iteration: R_phi's warm-up
         if args.reward_checkpoint:  # reward transfer: R_phi is frozen, and Algorithm 1, lines 5-8 are left out
@@ -943,9 +917,8 @@ if __name__ == "__main__":
             perm = torch.randperm(batch_size, device=device)
             for start in range(0, batch_size, args.minibatch_size):
                 mb = perm[start : start + args.minibatch_size]
-                loss, ppo_info = ppo_loss(
-                    agent, flat["obs"][mb], flat["actions"][mb], flat["logp"][mb], b_adv[mb], b_ret[mb], args
-                )
+                mb_obs, mb_actions, mb_logp = (flat[k][mb] for k in ("obs", "actions", "logp"))
+                loss, ppo_info = ppo_loss(agent, mb_obs, mb_actions, mb_logp, b_adv[mb], b_ret[mb], args)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
@@ -970,9 +943,8 @@ if __name__ == "__main__":
                 metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
         metrics |= {k: float(v) for k, v in ppo_info.items()}
         returns_var = returns.var().item()  # how much of the returns' variance the values explain (1: all)
-        metrics["losses/explained_variance"] = (
-            1 - (returns - rollout["values"]).var().item() / returns_var if returns_var else math.nan
-        )
+        explained = 1 - (returns - rollout["values"]).var().item() / returns_var if returns_var else math.nan
+        metrics["losses/explained_variance"] = explained
         metrics["charts/SPS"] = global_step / (time.time() - start_time)
         for key, val in metrics.items():
             writer.add_scalar(key, val, global_step)
