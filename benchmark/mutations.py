@@ -115,10 +115,11 @@ LEARNING = "tests/test_learning.py"  # Mimic, TD3 on each --policy-reward too
 FIGURES = ["tests/test_resume.py::test_the_final_figures_are_the_best_checkpoints_and_not_the_last_policys"]
 FIGURES += ["tests/test_scripts.py::test_the_summary_figures_come_from_the_returns_by_their_formulas"]
 FIGURES += ["tests/test_scripts.py::test_num_expert_episodes_keeps_exactly_the_first_episodes_and_their_returns_and_seeds"]
+END_TO_END = "tests/test_scripts.py::test_vlbirl_td3_end_to_end"  # C_theta's accuracies on the expert's pairs and B's
 GRAD_PENALTY = "tests/test_scripts.py::test_the_gradient_penalty_holds_the_classifiers_gradient_near_one_between_expert_and_learner"
 COMPACT = "tests/test_shipped_demos.py::test_compact_layout_loads_as_the_full_one"
 TESTS = {  # each script's unit tests, and the runs that see its schedules, targets, options and reported figures
-    "vlbirl_td3.py": ["tests/test_losses.py", "tests/test_absorbing.py", SCHEDULES, TARGETS, GRAD_PENALTY, COMPACT, *FIGURES, LEARNING],
+    "vlbirl_td3.py": ["tests/test_losses.py", "tests/test_absorbing.py", SCHEDULES, TARGETS, GRAD_PENALTY, COMPACT, *FIGURES, END_TO_END, LEARNING],
     "vlbirl_sac_assistive.py": ["tests/test_losses.py", "tests/test_absorbing.py", "tests/test_sac.py", SCHEDULES, TARGETS, GRAD_PENALTY, COMPACT, *FIGURES],
     "vlbirl_ppo.py": ["tests/test_losses.py", "tests/test_absorbing.py", "tests/test_ppo.py", SCHEDULES, COMPACT, *FIGURES],
     "collect_experts.py": ["tests/test_scripts.py::test_the_recorded_actions_are_the_checkpoints_deterministic_ones"],

@@ -181,7 +181,9 @@ def test_vlbirl_ppo_end_to_end(tiny_discrete_demos, tmp_path):
     runs = tmp_path / "runs"
     args = ("--expert-data", tiny_discrete_demos, "--total-timesteps", "2100", "--num-envs", "2", "--num-steps", "256")
     args += ("--update-epochs", "2", "--eval-freq", "1024", "--eval-episodes", "1", "--final-eval-episodes", "3")
-    proc = run_script("vlbirl_ppo.py", *args, "--runs-dir", str(runs), "--cuda")  # --cuda on this CPU build: a note
+    proc = run_script(
+        "vlbirl_ppo.py", *args, "--runs-dir", str(runs), "--cuda", "--irl-warmup", "100"
+    )  # --cuda on this CPU build: a note
     assert torch.cuda.is_available() or "note: --cuda, but this torch sees no CUDA device" in proc.stdout
     assert "note: --total-timesteps 2100 is no whole number of rollouts of 512: 2048 steps" in proc.stdout  # said, not silent
     (run_dir,) = glob.glob(str(runs / "*"))
@@ -196,6 +198,8 @@ def test_vlbirl_ppo_end_to_end(tiny_discrete_demos, tmp_path):
     for tag in ("losses/approx_kl", "losses/clipfrac", "losses/explained_variance"):  # CleanRL's PPO diagnostics
         assert len(tags[tag]) == 4 and all(np.isfinite(tags[tag])), tag
     assert len(tags["irl/reverse_kl"]) == 4  # one IRL round per rollout of 512 steps
+    # after the warm-up's 100 updates C_theta tells the expert's pairs from B's (B's on both sides: a sum of exactly 1)
+    assert tags["irl/expert_accuracy"][0] + tags["irl/learner_accuracy"][0] > 1.5
     assert {"agent", "classifier", "reward_net"} <= set(torch.load(os.path.join(run_dir, "best.pt"), weights_only=True))
 
 

@@ -241,7 +241,7 @@ TINY_SAC = (
 
 def test_vlbirl_sac_end_to_end(tiny_sac_demos, tmp_path):
     runs = tmp_path / "runs"
-    flags = ("--expert-data", tiny_sac_demos, "--runs-dir", str(runs), "--save-model", "--cuda")
+    flags = ("--expert-data", tiny_sac_demos, "--runs-dir", str(runs), "--save-model", "--cuda", "--irl-warmup", "100")
     proc = run_script("vlbirl_sac_assistive.py", *TINY_SAC, *flags)
     assert torch.cuda.is_available() or "note: --cuda, but this torch sees no CUDA device" in proc.stdout
     (run_dir,) = glob.glob(str(runs / "*"))
@@ -259,6 +259,8 @@ def test_vlbirl_sac_end_to_end(tiny_sac_demos, tmp_path):
         assert tag in logged, tag
     # one IRL and SAC round per iteration from learning_starts on (steps 200, 400, 600), each with an evaluation
     assert len(logged["irl/reverse_kl"]) == 3 and len(logged["eval/return_mean"]) == 3
+    # after the warm-up's 100 updates C_theta tells the expert's pairs from B's (B's on both sides: a sum of exactly 1)
+    assert logged["irl/expert_accuracy"][0] + logged["irl/learner_accuracy"][0] > 1.5
     # autotuning moved the temperature away from its initial 0.2, towards the target entropy -dim(A) = -2: the last
     # update's loss -alpha (log pi + target) = alpha (entropy - target), its alpha one Adam step (3e-4) from the logged
     assert logged["losses/alpha"][-1] != pytest.approx(0.2)

@@ -193,7 +193,7 @@ def test_resumed_buffer_keeps_the_newest_transitions_in_any_capacity(capacity):
 
 
 def test_vlbirl_td3_end_to_end(tiny_demos, tmp_path):
-    run_dir, summary = irl_run(tmp_path, tiny_demos)
+    run_dir, summary = irl_run(tmp_path, tiny_demos, "--irl-warmup", "300")
     for key in (
         "env_id",
         "seed",
@@ -248,6 +248,9 @@ def test_vlbirl_td3_end_to_end(tiny_demos, tmp_path):
     # updates once per iteration from learning_starts on (steps 200, 400, 600), each followed by an evaluation
     assert len(logged["irl/reverse_kl"]) == 3 and len(logged["eval/return_mean"]) == 3
     assert all(np.isfinite(logged["irl/reverse_kl"]))
+    # after the warm-up's 300 updates C_theta tells the expert's pairs from B's (about 1.5 here, from a barely trained
+    # expert): a classifier given B's pairs on both sides scores the same pairs twice, its accuracies summing to 1
+    assert logged["irl/expert_accuracy"][0] + logged["irl/learner_accuracy"][0] > 1.3
     best = torch.load(os.path.join(run_dir, "best.pt"), weights_only=True)
     assert {"actor", "qf", "classifier", "reward_net"} <= set(best)
 
