@@ -50,8 +50,9 @@ class Args:
 
 
 IGNORED = ("exp_name", "runs_dir", "resume", "checkpoint_freq", "progress_freq")  # where and how a run is kept and shown
-BEFORE_FLAG = {"absorbing_reward": "learned"}  # what a flag's setting was, in effect, in runs made before it existed
-AFTER_REMOVAL = {"mean_penalty": "each"}  # a removed flag: the one setting that today's code does (removed in 2026-12)
+BEFORE_FLAG = {"absorbing_reward": "learned", "irl_warmup": 0}  # what a flag's setting was, in effect, before it existed
+# a removed flag: the one setting that today's code does (cudnn's deterministic kernels play no part on the CPU)
+AFTER_REMOVAL = {"mean_penalty": "each", "torch_deterministic": True}
 
 
 def effective_args(script: str, flags: list[str]) -> tuple[dict, dict]:

@@ -212,6 +212,13 @@ def test_run_reads_a_finished_run_whose_flags_match_and_fills_in_flags_newer_tha
     assert today[0]["absorbing_reward"] == "average" and bench_run.find_summary(str(tmp_path / "runs"), *today) is None
     other = bench_run.effective_args("vlbirl_td3.py", [*learned[:2], "--seed", "3", *learned[4:]])
     assert bench_run.find_summary(str(tmp_path / "runs"), *other) is None
+    # made before --irl-warmup: it had no warm-up, so it is a run of --irl-warmup 0 and not of today's default, 900
+    no_warmup = bench_run.effective_args("vlbirl_td3.py", [*learned, "--irl-warmup", "0"])
+    os.makedirs(tmp_path / "older" / "b")
+    with open(tmp_path / "older" / "b" / "summary.json", "w") as f:
+        json.dump({"args": {k: v for k, v in no_warmup[0].items() if k != "irl_warmup"}}, f)
+    assert bench_run.find_summary(str(tmp_path / "older"), *no_warmup)["run_dir"].endswith("b")
+    assert bench_run.find_summary(str(tmp_path / "older"), wanted, defaults) is None
 
 
 def test_run_reads_a_run_with_a_removed_flag_only_at_the_setting_that_todays_code_does(tmp_path):
@@ -225,6 +232,10 @@ def test_run_reads_a_run_with_a_removed_flag_only_at_the_setting_that_todays_cod
     assert bench_run.find_summary(str(tmp_path / "each"), wanted, defaults) is not None
     assert bench_run.find_summary(str(tmp_path / "mean"), wanted, defaults) is None
     assert bench_run.find_summary(str(tmp_path / "unknown"), wanted, defaults) is None
+    os.makedirs(tmp_path / "deterministic" / "a")  # --torch-deterministic, removed: every run had it on (its default)
+    with open(tmp_path / "deterministic" / "a" / "summary.json", "w") as f:
+        json.dump({"args": {**wanted, "torch_deterministic": True}}, f)
+    assert bench_run.find_summary(str(tmp_path / "deterministic"), wanted, defaults) is not None
 
 
 def test_run_reads_a_resumed_run_as_the_run_it_finished(tmp_path):
