@@ -22,6 +22,7 @@ benchmark/baselines.py, so benchmark/grid.py runs it as the method `iq_learn`:
     python benchmark/iq_learn.py --resume runs/Hopper-v4__iq_learn__1__1797400000   # go on after a stop
 """
 
+import copy
 import json
 import math
 import os
@@ -301,7 +302,11 @@ if __name__ == "__main__":
     def act(obs, env):
         return actor(torch.as_tensor(obs, dtype=torch.float32)).detach().numpy()
 
-    best_return, best_state, best_step = -math.inf, {k: v.clone() for k, v in actor.state_dict().items()}, 0
+    def snapshot() -> dict:
+        """The policy and its Q, copied together: Q's implicit reward is judged at the step that chose the policy."""
+        return {"actor": copy.deepcopy(actor.state_dict()), "qf": copy.deepcopy(qf.state_dict())}
+
+    best_return, best_state, best_step = -math.inf, snapshot(), 0
     nets = dict(actor=actor, qf=qf, qf_target=qf_target, actor_optimizer=actor_optimizer, qf_optimizer=qf_optimizer)
     first_step, wall_time_before, resumed_at, resumed_provenance = 1, 0.0, [], []
     if resume:  # everything resume.pt holds back in place; the run goes on with a new episode
@@ -358,14 +363,15 @@ if __name__ == "__main__":
             print(f"step {global_step:>8d}  eval return {returns.mean():9.2f} +- {returns.std():7.2f}", flush=True)
             if returns.mean() > best_return:  # the best checkpoint, as the other methods keep it
                 best_return, best_step = float(returns.mean()), global_step
-                best_state = {k: v.clone() for k, v in actor.state_dict().items()}
+                best_state = snapshot()
         if global_step % args.checkpoint_freq == 0 and global_step < args.total_timesteps:
             torch.save(resume_state(global_step), os.path.join(run_dir, "resume.pt.tmp"))
             os.replace(os.path.join(run_dir, "resume.pt.tmp"), os.path.join(run_dir, "resume.pt"))
     wall = time.time() - start_time
 
     # Final evaluation of the best checkpoint over 50 episodes, and Q's implicit reward against the true one
-    actor.load_state_dict(best_state)
+    actor.load_state_dict(best_state["actor"])
+    qf.load_state_dict(best_state["qf"])
     returns, learner_steps = episode_returns(args.env_id, final_seeds, act)
     random_returns, random_steps = episode_returns(args.env_id, final_seeds, lambda obs, env: env.action_space.sample())
     expert_steps = {k: data[k] for k in ("obs", "actions", "next_obs", "rewards", "terminations")}
@@ -373,9 +379,7 @@ if __name__ == "__main__":
     with torch.no_grad():
         obs_t, act_t, next_t, term_t = (torch.as_tensor(steps[k], dtype=torch.float32) for k in expert_steps if k != "rewards")
         learned = implicit_reward(qf(obs_t, act_t), soft_value(qf, actor, next_t, args.alpha), term_t, args.gamma).numpy()
-    torch.save(
-        {"actor": best_state, "qf": qf.state_dict(), "global_step": best_step, "args": asdict(args)}, f"{run_dir}/best.pt"
-    )
+    torch.save({**best_state, "global_step": best_step, "args": asdict(args)}, f"{run_dir}/best.pt")
     expert_mean, random_mean = float(expert_returns.mean()), float(random_returns.mean())
     summary = {
         "env_id": args.env_id,

@@ -172,6 +172,36 @@ def test_a_tiny_iq_learn_cell_through_the_grid_writes_the_common_summary(tmp_pat
     assert -1 <= summary["reward_pearson"] <= 1 and summary["reward_transitions"] > 0
 
 
+def test_best_pt_holds_the_q_of_the_step_that_chose_its_policy(tmp_path, tiny_demos):
+    """best.pt's Q (whose implicit reward the summary judges) is the one of the best evaluation's step, not the last
+    step's: with the actor frozen (--actor-lr 0) the evaluation at 600 ties the one at 300, which stays best, while Q
+    learns on; resume.pt, written at 300 alone, holds that step's Q."""
+    flags = ("--env-id", "InvertedPendulum-v4", "--expert-data", tiny_demos, "--total-timesteps", "600", "--seed", "1")
+    flags = (
+        *flags,
+        "--learning-starts",
+        "100",
+        "--eval-freq",
+        "300",
+        "--checkpoint-freq",
+        "300",
+        "--actor-lr",
+        "0",
+        "--batch-size",
+        "8",
+    )
+    run_script(
+        "benchmark/iq_learn.py", *flags, "--eval-episodes", "2", "--final-eval-episodes", "2", "--runs-dir", str(tmp_path)
+    )
+    (run_dir,) = glob.glob(str(tmp_path / "*"))
+    best, at_300 = (torch.load(os.path.join(run_dir, f), weights_only=True) for f in ("best.pt", "resume.pt"))
+    assert best["global_step"] == at_300["global_step"] == 300
+    for name in ("actor", "qf"):
+        assert best[name].keys() == at_300[name].keys()
+        assert all(torch.equal(best[name][k], at_300[name][k]) for k in best[name])
+    assert not all(torch.equal(at_300["qf"][k], v) for k, v in at_300["qf_target"].items())  # Q had learned by 300
+
+
 def test_a_killed_iq_learn_run_resumes_from_its_last_checkpoint_and_the_grid_resumes_its_cell(tmp_path, tiny_demos):
     """SIGKILL after the first resume.pt: --resume takes the run to its end with one TensorBoard history and the steps
     it resumed at; a finished run is not resumed again; the grid's command for the stopped cell is that --resume."""
