@@ -604,6 +604,14 @@ def test_aggregate_without_runs(tmp_path):
     assert "run benchmark/grid.py first" in error_line("benchmark/aggregate.py", "--grid", str(tmp_path))
 
 
+def test_aggregate_lists_a_grid_killed_before_any_run_ended_with_none_done(tmp_path):
+    """A grid killed mid-run (a session's end) leaves its first record: no wall time, no runs_done; the tables say so."""
+    machine = dict(cpu_count=2, processor="CPU", platform="Linux", python="3.11", torch="2.13.0", cuda=False)
+    with open(tmp_path / "grid_1.json", "w") as f:
+        json.dump({"command": "python benchmark/grid.py --seeds 1", "machine": machine, "started": 1.0}, f)
+    assert "`python benchmark/grid.py --seeds 1`: stopped before its end, 0 runs; 2 CPUs" in aggregate.grid_record(tmp_path)
+
+
 def test_python_is_the_same_for_the_grid_runs():
     assert grid.command(grid.Args(out="/nonexistent"), TINY_ENV, "optimal", "gail", 1, 100)[0] == sys.executable
 
