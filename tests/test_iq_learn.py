@@ -202,6 +202,23 @@ def test_best_pt_holds_the_q_of_the_step_that_chose_its_policy(tmp_path, tiny_de
     assert not all(torch.equal(at_300["qf"][k], v) for k, v in at_300["qf_target"].items())  # Q had learned by 300
 
 
+def test_episode_correlation_gives_both_figures_and_the_summarys_per_transition_one(tmp_path, tiny_demos):
+    """benchmark/results/iq-learn-check/episode_correlation.py on a run's best.pt: a line per set of episodes, with
+    the per-transition and the episode-sum Pearson, the demonstrations' return that of the file."""
+    flags = ("--env-id", "InvertedPendulum-v4", "--expert-data", tiny_demos, "--total-timesteps", "300", "--seed", "1")
+    flags = (*flags, "--learning-starts", "100", "--batch-size", "8", "--eval-episodes", "2", "--final-eval-episodes", "3")
+    run_script("benchmark/iq_learn.py", *flags, "--runs-dir", str(tmp_path))
+    (run_dir,) = glob.glob(str(tmp_path / "*"))
+    script = "benchmark/results/iq-learn-check/episode_correlation.py"
+    lines = run_script(script, os.path.join(run_dir, "best.pt"), "--episodes", "3").stdout.strip().splitlines()
+    assert lines[0].endswith("best.pt: step 300") and len(lines) == 5
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        expert_return = json.load(f)["expert_return_mean"]
+    assert lines[1].split()[:3] == ["demonstrations:", "3", "episodes"] and f"(return {expert_return:7.1f}" in lines[1]
+    for line, name in zip(lines[1:], ("demonstrations:", "random:", "policy:", "three:"), strict=True):
+        assert line.split()[0 if name != "three:" else 1] == name and "Pearson per transition" in line
+
+
 def test_a_killed_iq_learn_run_resumes_from_its_last_checkpoint_and_the_grid_resumes_its_cell(tmp_path, tiny_demos):
     """SIGKILL after the first resume.pt: --resume takes the run to its end with one TensorBoard history and the steps
     it resumed at; a finished run is not resumed again; the grid's command for the stopped cell is that --resume."""
