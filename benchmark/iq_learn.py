@@ -235,7 +235,7 @@ if __name__ == "__main__":
         if os.path.exists(os.path.join(args.resume, "summary.json")):
             fail(f"{args.resume} has finished (its summary.json is there): nothing to resume")
         resume = torch.load(path, weights_only=True)
-        if resume["args"].keys() != Args.__dataclass_fields__.keys():
+        if resume["args"].keys() != Args.__dataclass_fields__.keys() or set(resume["best_state"]) != {"actor", "qf"}:
             fail(
                 f"{args.resume} was made by another version of iq_learn.py: resume it at {resume['provenance']['git_commit']}"
             )

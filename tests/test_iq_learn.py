@@ -219,6 +219,24 @@ def test_episode_correlation_gives_both_figures_and_the_summarys_per_transition_
         assert line.split()[0 if name != "three:" else 1] == name and "Pearson per transition" in line
 
 
+def test_a_resume_pt_of_another_version_is_refused_in_one_line_naming_its_commit(tmp_path, tiny_demos):
+    """Other settings, or a best checkpoint of the actor alone (best.pt before it kept its Q): one line, no traceback."""
+    flags = ("--env-id", "InvertedPendulum-v4", "--expert-data", tiny_demos, "--total-timesteps", "600", "--seed", "1")
+    flags = (*flags, "--learning-starts", "100", "--batch-size", "8", "--checkpoint-freq", "300", "--eval-episodes", "2")
+    run_script("benchmark/iq_learn.py", *flags, "--final-eval-episodes", "2", "--runs-dir", str(tmp_path))
+    (run_dir,) = glob.glob(str(tmp_path / "*"))
+    os.remove(os.path.join(run_dir, "summary.json"))  # as if stopped after its resume.pt at 300
+    path = os.path.join(run_dir, "resume.pt")
+    state = torch.load(path, weights_only=True)
+    for old in ({**state, "best_state": state["best_state"]["actor"]}, {**state, "args": {**state["args"], "gone": 1}}):
+        torch.save(old, path)
+        msg = error_line("benchmark/iq_learn.py", "--resume", run_dir)
+        assert (
+            msg
+            == f"error: {run_dir} was made by another version of iq_learn.py: resume it at {state['provenance']['git_commit']}"
+        )
+
+
 def test_a_killed_iq_learn_run_resumes_from_its_last_checkpoint_and_the_grid_resumes_its_cell(tmp_path, tiny_demos):
     """SIGKILL after the first resume.pt: --resume takes the run to its end with one TensorBoard history and the steps
     it resumed at; a finished run is not resumed again; the grid's command for the stopped cell is that --resume."""
