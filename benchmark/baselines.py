@@ -55,7 +55,7 @@ try:
     from imitation.rewards.reward_nets import BasicRewardNet, BasicShapedRewardNet, RewardNet
     from imitation.rewards.reward_wrapper import RewardVecEnvWrapper
     from imitation.util import logger as imitation_logger
-    from imitation.util.networks import RunningNorm
+    from imitation.util.networks import RunningNorm, training
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.noise import NormalActionNoise
@@ -89,6 +89,10 @@ class Args:
     """the experiment name, part of the run folder"""
     runs_dir: str = "runs"
     """where run folders runs/{env}__{exp}__{seed}__{time} are made"""
+    resume: Annotated[str | None, shown("off", "RUN_DIR")] = None
+    """gail, airl: continue a stopped run from its folder's resume.pt, with the run's own settings"""
+    checkpoint_freq: int = 20_000
+    """gail, airl: write resume.pt (all that --resume needs) every this many env steps"""
     reward_checkpoint: Annotated[str | None, shown("off", "PATH")] = None
     """airl_transfer: the reward.pt of an airl run"""
     torch_threads: int = 1
@@ -259,6 +263,45 @@ def load_reward(path: str, venv, env_id: str) -> "RewardNet":
     return base.eval().requires_grad_(False)
 
 
+REPLAY_KEYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")  # SB3's ReplayBuffer
+
+
+def adversarial_state(learner: "PPO | TD3 | SAC", trainer: "GAIL | AIRL") -> dict:
+    """What an adversarial run has learned, loadable with weights_only=True: the generator's networks and optimizers
+    (SAC's temperature too), its env steps and replay buffer, the discriminator and its optimizer, and the random
+    streams (python's, numpy's global one, which SB3 samples its batches and TD3's noise from, and torch's)."""
+    state = {"learner": learner.get_parameters(), "num_timesteps": learner.num_timesteps}
+    if isinstance(learner, SAC):
+        state["log_ent_coef"] = learner.log_ent_coef.detach().clone()
+    if (rb := getattr(learner, "replay_buffer", None)) is not None:
+        rows = rb.buffer_size if rb.full else rb.pos
+        state.update(buffer={k: torch.as_tensor(getattr(rb, k)[:rows]) for k in REPLAY_KEYS}, buffer_pos=rb.pos)
+    numpy_rng = np.random.get_state(legacy=False)
+    numpy_rng["state"]["key"] = numpy_rng["state"]["key"].tolist()
+    rng = {"python": json.dumps(random.getstate()), "numpy": json.dumps(numpy_rng), "torch": torch.get_rng_state()}
+    return {**state, "disc": trainer._reward_net.state_dict(), "disc_optimizer": trainer._disc_opt.state_dict(), "rng": rng}
+
+
+def load_adversarial_state(learner: "PPO | TD3 | SAC", trainer: "GAIL | AIRL", state: dict):
+    learner.set_parameters(state["learner"], exact_match=True)
+    learner.num_timesteps = state["num_timesteps"]  # past learning_starts: no second random phase
+    if isinstance(learner, SAC):
+        with torch.no_grad():
+            learner.log_ent_coef.copy_(state["log_ent_coef"])
+    if "buffer" in state:
+        rb = learner.replay_buffer
+        for k in REPLAY_KEYS:
+            getattr(rb, k)[: len(state["buffer"][k])] = state["buffer"][k].numpy()
+        rb.pos, rb.full = state["buffer_pos"], len(state["buffer"]["actions"]) == rb.buffer_size
+    trainer._reward_net.load_state_dict(state["disc"])
+    trainer._disc_opt.load_state_dict(state["disc_optimizer"])
+    python_rng, numpy_rng = json.loads(state["rng"]["python"]), json.loads(state["rng"]["numpy"])
+    random.setstate((python_rng[0], tuple(python_rng[1]), python_rng[2]))
+    numpy_rng["state"]["key"] = np.array(numpy_rng["state"]["key"], dtype=np.uint32)
+    np.random.set_state(numpy_rng)
+    torch.set_rng_state(state["rng"]["torch"])
+
+
 class BCPolicy(nn.Module):
     """Behaviour cloning's policy: an MLP on observations normalised by the demonstrations' statistics; a tanh output
     scaled to the action box (continuous), or one logit per action (discrete)."""
@@ -323,7 +366,18 @@ def make_learner(args: Args, venv, off_policy: bool, frozen: "RewardNet | None")
 
 
 if __name__ == "__main__":
-    args = tyro.cli(Args, description=__doc__.splitlines()[0])
+    args, resume = tyro.cli(Args, description=__doc__.splitlines()[0]), None
+    if args.resume:  # the stopped run's own settings; what it had learned is loaded once its networks are made
+        if not os.path.exists(path := os.path.join(args.resume, "resume.pt")):
+            fail(f"--resume {args.resume} holds no resume.pt; give the folder of a stopped gail or airl run of this script")
+        if os.path.exists(os.path.join(args.resume, "summary.json")):
+            fail(f"{args.resume} has finished (its summary.json is there): nothing to resume")
+        resume = torch.load(path, weights_only=True)
+        if resume["args"].keys() != Args.__dataclass_fields__.keys():
+            fail(
+                f"{args.resume} was made by another version of baselines.py: resume it at {resume['provenance']['git_commit']}"
+            )
+        args = Args(**{**resume["args"], "resume": args.resume})
     if MISSING and args.method != "bc":
         fail(
             f"the baselines need imitation and stable-baselines3 ({MISSING}): "
@@ -356,12 +410,13 @@ if __name__ == "__main__":
     if args.method != "airl_transfer" and batch > len(data["obs"]):
         fail(f"{args.expert_data} holds {len(data['obs'])} transitions, fewer than a batch ({batch}): use more demonstrations")
 
-    stamp = int(time.time())
-    while os.path.exists(os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")):
+    stamp, run_dir = int(time.time()), args.resume
+    while not run_dir and os.path.exists(os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")):
         stamp += 1
-    run_dir = os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")
-    os.makedirs(run_dir)
-    writer = SummaryWriter(run_dir)
+    run_dir = run_dir or os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")
+    os.makedirs(run_dir, exist_ok=bool(resume))
+    # on resume, TensorBoard drops what the stopped run logged after its resume.pt, and goes on from there
+    writer = SummaryWriter(run_dir, purge_step=resume["global_step"] + 1 if resume else None)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
 
     # the VLB-IRL scripts' evaluation starts: selection apart from the final evaluation, ILE on the demos' starts
@@ -414,7 +469,15 @@ if __name__ == "__main__":
         return policy.act(obs) if args.method == "bc" else policy.predict(obs, deterministic=True)[0]
 
     best_return, best_state, best_step = -math.inf, copy.deepcopy(policy.state_dict()), 0
-    start_time = time.time()
+    run_provenance, resumed_at, wall_time_before = {**provenance(), **({} if args.method == "bc" else LIBRARIES)}, [], 0.0
+    if resume:  # everything resume.pt holds back in place; the generator goes on from a new episode
+        load_adversarial_state(learner, trainer, resume)
+        best_return, best_state, best_step = resume["best_return"], resume["best_state"], resume["best_step"]
+        run_provenance, wall_time_before = resume["provenance"], resume["wall_time_s"]
+        resumed_at = [*resume["resumed_at"], resume["global_step"]]
+        venv.seed(args.seed + resume["global_step"])
+        print(f"resumed {run_dir} at step {resume['global_step']} of {args.total_timesteps}", flush=True)
+    start_time = time.time() - wall_time_before
 
     def evaluate_now(step: int):
         global best_return, best_state, best_step
@@ -443,18 +506,32 @@ if __name__ == "__main__":
                 evaluate_now(step)
         global_step = 0
     elif args.method in ("gail", "airl"):
-        round_steps, next_eval = trainer.gen_train_timesteps, [args.eval_freq]
+        round_steps = trainer.gen_train_timesteps
         if args.total_timesteps < round_steps:
             fail(f"--total-timesteps {args.total_timesteps} is below one adversarial round of {round_steps} env steps")
-
-        def on_round_end(r: int):
-            step = (r + 1) * round_steps
-            if step >= next_eval[0] or step + round_steps > args.total_timesteps:
-                next_eval[0] += args.eval_freq
-                evaluate_now(step)
-
-        trainer.train(args.total_timesteps, callback=on_round_end)
-        global_step = args.total_timesteps // round_steps * round_steps
+        rounds, first_round = args.total_timesteps // round_steps, resume["global_step"] // round_steps if resume else 0
+        next_eval, next_checkpoint = (
+            (resume["next_eval"], resume["next_checkpoint"]) if resume else (args.eval_freq, args.checkpoint_freq)
+        )
+        for r in range(first_round, rounds):  # imitation's `train`, a round at a time
+            trainer.train_gen(round_steps)
+            for _ in range(args.n_disc_updates_per_round):
+                with training(trainer.reward_train):
+                    trainer.train_disc()
+            trainer.logger.dump(trainer._global_step)
+            global_step = (r + 1) * round_steps
+            if global_step >= next_eval or r + 1 == rounds:
+                next_eval += args.eval_freq
+                evaluate_now(global_step)
+            if global_step >= next_checkpoint and r + 1 < rounds:
+                next_checkpoint += args.checkpoint_freq
+                state = {**adversarial_state(learner, trainer), "global_step": global_step, "next_eval": next_eval}
+                state.update(
+                    next_checkpoint=next_checkpoint, best_return=best_return, best_state=best_state, best_step=best_step
+                )
+                state.update(wall_time_s=time.time() - start_time, resumed_at=resumed_at, args=asdict(args))
+                torch.save({**state, "provenance": run_provenance}, os.path.join(run_dir, "resume.pt.tmp"))
+                os.replace(os.path.join(run_dir, "resume.pt.tmp"), os.path.join(run_dir, "resume.pt"))
     else:  # airl_transfer: PPO alone on the frozen reward, evaluated as the others
         global_step = 0
         while global_step < args.total_timesteps:
@@ -497,7 +574,8 @@ if __name__ == "__main__":
         **agreement,
         "sps": global_step / wall if wall > 0 else 0.0,
         "wall_time_s": wall,
-        "provenance": {**provenance(), **({} if args.method == "bc" else LIBRARIES)},
+        "resumed_at": resumed_at,
+        "provenance": run_provenance,
         "args": asdict(args),
     }
     with open(os.path.join(run_dir, "summary.json"), "w") as f:

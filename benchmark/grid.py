@@ -3,11 +3,11 @@
 Each cell is one run of a VLB-IRL script or of benchmark/baselines.py, in its own folder
 `{out}/runs/{env}/{demos}/{method}/seed{n}/` (`{out}` is one folder per budget, benchmark/results/grid-{budget}),
 with its log (log.txt) and the run folder that writes summary.json. A cell with a summary.json of the cell's env
-steps is skipped, so an interrupted grid resumes where it stopped. A VLB-IRL or IQ-Learn cell whose run was stopped
-goes on from its resume.pt (the script's --resume); another baseline's cell whose run failed or was stopped, and any
-cell that ran for other env steps (`--steps`), is run again in a new run folder beside the old one (nothing is
-deleted). The transfer methods train a fresh learner on the frozen reward of the same cell's vlbirl (best.pt) or airl
-(reward.pt) run.
+steps is skipped, so an interrupted grid resumes where it stopped. A VLB-IRL, IQ-Learn, GAIL or AIRL cell whose run
+was stopped goes on from its resume.pt (the script's --resume); a BC or transfer cell whose run failed or was
+stopped, and any cell that ran for other env steps (`--steps`), is run again in a new run folder beside the old one
+(nothing is deleted). The transfer methods train a fresh learner on the frozen reward of the same cell's vlbirl
+(best.pt) or airl (reward.pt) run.
 At the end it runs `python benchmark/aggregate.py --grid {out} --out {tables}` for the tables and plots.
 
 Demonstrations: optimal (experts/{env}.npz), noisy (experts/{env}-noisy.npz), and the few-demonstration regime
@@ -53,6 +53,7 @@ SAME_SCRIPT = {
 }
 BASELINE = {"gail_td3": ["--method", "gail", "--learner", "td3"], "airl_sac": ["--method", "airl", "--learner", "sac"]}
 DEPENDS = {"vlbirl_transfer": "vlbirl", "airl_transfer": "airl"}
+RESUMABLE = {"iq_learn": "benchmark/iq_learn.py", **dict.fromkeys(("gail", "airl", *BASELINE), "benchmark/baselines.py")}
 VLBIRL = ("vlbirl", "vlbirl_transfer", *SAME_SCRIPT)  # the methods that run a VLB-IRL script, and so learn an R_phi
 DEMOS = ("optimal", "noisy", "optimal-1", "optimal-4")
 MUJOCO = ["Hopper-v4", "Walker2d-v4", "HalfCheetah-v4", "Ant-v4"]
@@ -159,8 +160,8 @@ def demo_file(env_id: str, demos: str) -> str:
 def command(args: Args, env_id: str, demos: str, method: str, seed: int, steps: int) -> list[str] | None:
     """The cell's command line; None while the run it transfers a reward from has not finished."""
     cell = cell_dir(args.out, env_id, demos, method, seed)
-    if method in (*VLBIRL, "iq_learn") and (run_dir := stopped(cell, steps)):  # the run's own settings, from resume.pt
-        return [sys.executable, "benchmark/iq_learn.py" if method == "iq_learn" else script_for(env_id), "--resume", run_dir]
+    if method in (*VLBIRL, *RESUMABLE) and (run_dir := stopped(cell, steps)):  # the run's own settings, from resume.pt
+        return [sys.executable, RESUMABLE.get(method) or script_for(env_id), "--resume", run_dir]
     common = ["--env-id", env_id, "--expert-data", demo_file(env_id, demos), "--total-timesteps", str(steps)]
     common += ["--seed", str(seed), "--runs-dir", cell, "--exp-name", method, "--eval-freq", str(EVAL_FREQ[args.budget])]
     if demos.startswith("optimal-"):
@@ -190,7 +191,7 @@ class Cell:
     """One cell as a submitit job: its command's process, its output appended to its log.txt; returns the exit status.
     Before Slurm's time limit, or on preemption, submitit calls `checkpoint`: the run gets SIGTERM (a VLB-IRL run
     writes resume.pt and exits), and the job is requeued as a new Cell, whose command is made when it starts, so
-    that a stopped run goes on from its resume.pt (IQ-Learn's periodic one; another baseline, which cannot, starts again)."""
+    that a stopped run goes on from its resume.pt (IQ-Learn's, GAIL's and AIRL's periodic one; BC starts again)."""
 
     def __init__(self, args: Args, cell: tuple, steps: int, log_path: str, env: dict):
         self.args, self.cell, self.steps, self.log_path, self.env, self.proc = args, cell, steps, log_path, env, None

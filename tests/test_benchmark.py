@@ -214,6 +214,42 @@ def test_the_papers_gail_with_td3_and_airl_with_sac_run_as_grid_cells(tmp_path):
 
 
 @needs_imitation
+def test_a_killed_airl_sac_run_resumes_from_its_last_checkpoint_and_the_grid_resumes_its_cell(tmp_path):
+    """SIGKILL after the first resume.pt (an AIRL-SAC cell takes longer than a session here): --resume takes the run
+    to its end with one TensorBoard history and the step it resumed at, past its random phase; the grid's command
+    for the stopped cell is that --resume; a finished run is not resumed again."""
+    from conftest import scalars, start_until_checkpoint
+
+    out = str(tmp_path / "grid")
+    runs = grid.cell_dir(out, TINY_ENV, "optimal", "airl_sac", 1)
+    flags = ("--method", "airl", "--learner", "sac", "--env-id", TINY_ENV, "--expert-data", "experts/InvertedPendulum-v4.npz")
+    flags += ("--total-timesteps", "3000", "--checkpoint-freq", "1000", "--eval-freq", "1000", "--eval-episodes", "1")
+    flags += ("--final-eval-episodes", "2", "--runs-dir", runs)
+    proc = start_until_checkpoint("benchmark/baselines.py", *flags, runs=runs, cwd=ROOT)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+    (run_dir,) = glob.glob(os.path.join(runs, "*"))
+    saved = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)
+    assert saved["global_step"] == saved["num_timesteps"] == len(saved["buffer"]["actions"]) == 1000
+    assert "log_ent_coef" in saved
+    cmd = grid.command(SimpleNamespace(out=out, budget="medium"), TINY_ENV, "optimal", "airl_sac", 1, 3000)
+    assert cmd[1:] == ["benchmark/baselines.py", "--resume", run_dir]
+
+    assert f"resumed {run_dir} at step 1000 of 3000" in run_script(*cmd[1:]).stdout
+    later = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)  # the resumed run's, at 2000
+    assert later["global_step"] == later["num_timesteps"] == len(later["buffer"]["actions"]) == 2000  # its counter went on
+    assert not torch.equal(later["learner"]["policy"]["actor.mu.weight"], saved["learner"]["policy"]["actor.mu.weight"])
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        summary = json.load(f)
+    assert summary["total_timesteps"] == 3000 and summary["resumed_at"] == [1000]
+    assert summary["args"]["learner"] == "sac" and summary["args"]["checkpoint_freq"] == 1000  # the run's own settings
+    steps = [step for step, _ in scalars(run_dir, steps=True)["eval/return_mean"]]
+    assert steps == [1000, 2000, 3000]
+    assert "has finished" in error_line("benchmark/baselines.py", "--resume", run_dir)
+
+
+@needs_imitation
 def test_baseline_bad_input(tiny_demos, tmp_path):
     line = error_line("benchmark/baselines.py", "--env-id", TINY_ENV, "--expert-data", str(tmp_path / "none.npz"))
     assert "collect_experts.py --env-id InvertedPendulum-v4" in line
@@ -334,7 +370,7 @@ def test_grid_skips_finished_cells_and_chains_transfers(tmp_path):
     assert f"--reward-checkpoint {os.path.join(cell, 'run_b', 'best.pt')}" in proc.stdout
 
 
-def test_grid_resumes_a_stopped_vlbirl_cell_and_reruns_a_stopped_baseline(tmp_path):
+def test_grid_resumes_stopped_vlbirl_and_gail_cells_from_their_newest_resume_pt_of_the_cells_steps(tmp_path):
     out = str(tmp_path / "grid")
     flags = ("--envs", TINY_ENV, "--demos", "optimal", "--seeds", "1", "--steps", "1000", "--out", out, "--dry-run")
     runs = (("vlbirl", "old", 1000, None), ("vlbirl", "other_budget", 500, None), ("vlbirl", "extended", 1000, 500))
@@ -355,8 +391,11 @@ def test_grid_resumes_a_stopped_vlbirl_cell_and_reruns_a_stopped_baseline(tmp_pa
     os.remove(os.path.join(cell, "extended", "resume.pt"))
     proc = run_script("benchmark/grid.py", *flags, "--methods", "vlbirl", "gail")
     assert f"vlbirl_td3.py --resume {os.path.join(cell, 'old')}\n" in proc.stdout
-    # a baseline cannot resume: its cell runs again, in a new folder
-    assert "benchmark/baselines.py --method gail" in proc.stdout and "--resume" not in proc.stdout.split("gail")[1]
+    # a stopped gail run goes on too (baselines.py's --resume)
+    assert (
+        f"benchmark/baselines.py --resume {os.path.join(grid.cell_dir(out, TINY_ENV, 'optimal', 'gail', 1), 'stopped')}\n"
+        in proc.stdout
+    )
 
 
 def test_ctrl_c_stops_a_grid_and_its_running_cell_in_one_line_each(tmp_path):
