@@ -377,7 +377,11 @@ if __name__ == "__main__":
             fail(
                 f"{args.resume} was made by another version of baselines.py: resume it at {resume['provenance']['git_commit']}"
             )
-        args = Args(**{**resume["args"], "resume": args.resume})
+        saved = Args(**{**resume["args"], "resume": args.resume})
+        args = tyro.cli(Args, default=saved, description=__doc__.splitlines()[0])  # the command line, over them
+        if changed := [k for k in asdict(saved) if k != "torch_threads" and getattr(args, k) != getattr(saved, k)]:
+            flags = ", ".join("--" + k.replace("_", "-") for k in changed)
+            fail(f"--resume goes on with the run's own settings; {flags} cannot change (only --torch-threads can)")
     if MISSING and args.method != "bc":
         fail(
             f"the baselines need imitation and stable-baselines3 ({MISSING}): "

@@ -239,7 +239,11 @@ if __name__ == "__main__":
             fail(
                 f"{args.resume} was made by another version of iq_learn.py: resume it at {resume['provenance']['git_commit']}"
             )
-        args = Args(**{**resume["args"], "resume": args.resume})
+        saved = Args(**{**resume["args"], "resume": args.resume})
+        args = tyro.cli(Args, default=saved, description=__doc__.split("\n\n")[0])  # the command line, over them
+        if changed := [k for k in asdict(saved) if k != "torch_threads" and getattr(args, k) != getattr(saved, k)]:
+            flags = ", ".join("--" + k.replace("_", "-") for k in changed)
+            fail(f"--resume goes on with the run's own settings; {flags} cannot change (only --torch-threads can)")
     for key, value in ENV_DEFAULTS.get(args.env_id, ENV_DEFAULTS["HalfCheetah-v4"]).items():
         if getattr(args, key) is None:
             setattr(args, key, value)

@@ -235,6 +235,8 @@ def test_a_killed_airl_sac_run_resumes_from_its_last_checkpoint_and_the_grid_res
     assert "log_ent_coef" in saved
     cmd = grid.command(SimpleNamespace(out=out, budget="medium"), TINY_ENV, "optimal", "airl_sac", 1, 3000)
     assert cmd[1:] == ["benchmark/baselines.py", "--resume", run_dir]
+    msg = error_line("benchmark/baselines.py", "--resume", run_dir, "--total-timesteps", "5000", "--seed", "2")
+    assert msg.endswith("own settings; --total-timesteps, --seed cannot change (only --torch-threads can)")
 
     assert f"resumed {run_dir} at step 1000 of 3000" in run_script(*cmd[1:]).stdout
     later = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)  # the resumed run's, at 2000

@@ -261,6 +261,8 @@ def test_a_killed_iq_learn_run_resumes_from_its_last_checkpoint_and_the_grid_res
     assert saved_step in (500, 1000) and not os.path.exists(os.path.join(run_dir, "summary.json"))
     cmd = grid.command(SimpleNamespace(out=out, budget="medium"), TINY_ENV, "optimal", "iq_learn", 1, 1500)
     assert cmd[1:] == ["benchmark/iq_learn.py", "--resume", run_dir]
+    msg = error_line("benchmark/iq_learn.py", "--resume", run_dir, "--batch-size", "16")
+    assert msg == "error: --resume goes on with the run's own settings; --batch-size cannot change (only --torch-threads can)"
 
     assert f"resumed {run_dir} at step {saved_step} of 1500" in run_script(*cmd[1:], cwd=ROOT).stdout
     with open(os.path.join(run_dir, "summary.json")) as f:
