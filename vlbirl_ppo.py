@@ -218,12 +218,13 @@ def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
     return obs[..., :-1].contiguous() if absorbing else obs
 
 
-def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, absorbing_reward, gamma: float) -> torch.Tensor:
-    """V(s), with V(s_abs) = r(s_abs) / (1 - gamma) at s_abs: the exact value of a self-loop, computed from
-    its reward, never learned. `absorbing_reward` None: no absorbing states."""
-    if absorbing_reward is None:
+def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, reward_net, classifier, args) -> torch.Tensor:
+    """V(s), with V(s_abs) = r(s_abs) / (1 - gamma) at s_abs: the exact value of its self-loop, never learned, from the
+    reward that `policy_reward` earns there (R_phi's mu_abs, C_theta's logit_abs or the env's 0) for ever after an end."""
+    if not reward_net.absorbing:
         return values
-    return torch.where(obs[..., -1] == 1, absorbing_reward / (1.0 - gamma), values)
+    r_abs = {"reward": reward_net.out_absorbing[0], "classifier": classifier.logit_absorbing}.get(args.policy_reward, 0.0)
+    return torch.where(obs[..., -1] == 1, r_abs / (1.0 - args.gamma), values)
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -404,15 +405,6 @@ def policy_reward(reward_net: RewardNet, classifier: Classifier, obs, actions, t
     if kind == "reward":
         return reward_net(obs, actions)[0]
     return classifier(obs, actions) if kind == "classifier" else true_rewards
-
-
-def absorbing_reward(reward_net: RewardNet, classifier: Classifier, kind: str) -> torch.Tensor | None:
-    """`policy_reward` at s_abs, earned at every step for ever after an end (None without absorbing states)."""
-    if not reward_net.absorbing:
-        return None
-    if kind == "reward":
-        return reward_net.out_absorbing[0]
-    return classifier.logit_absorbing if kind == "classifier" else torch.zeros_like(classifier.logit_absorbing)
 
 
 def gae(rewards, values, next_values, terminations, truncations, gamma: float, lam: float):
@@ -618,20 +610,6 @@ def save_atomic(state: dict, path: str):
     os.replace(path + ".tmp", path)
 
 
-def rng_state(action_space: gym.Space) -> dict:
-    """The random streams that the run draws from: torch's, and the action space's (the random phase's actions)."""
-    cuda = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []
-    space = json.dumps(action_space.np_random.bit_generator.state)
-    return {"torch": torch.get_rng_state(), "cuda": cuda, "action_space": space}
-
-
-def set_rng_state(state: dict, action_space: gym.Space):
-    torch.set_rng_state(state["torch"])
-    if state["cuda"] and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-    action_space.np_random.bit_generator.state = json.loads(state["action_space"])
-
-
 # flags that --resume may change; every other flag is the run's own
 RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "save_model", "progress_freq", "torch_threads", "cuda")
 
@@ -744,8 +722,7 @@ if __name__ == "__main__":
 
     def value(obs: torch.Tensor) -> torch.Tensor:
         """V(s), PPO's critic, the V of Eq. (10) and of GAE (computed at s_abs from PPO's reward there)."""
-        r_abs = absorbing_reward(reward_net, classifier, args.policy_reward)
-        return with_absorbing_value(agent.value(obs), obs, r_abs, args.gamma)
+        return with_absorbing_value(agent.value(obs), obs, reward_net, classifier, args)
 
     def checkpoint(step: int) -> dict:
         """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
@@ -773,7 +750,9 @@ if __name__ == "__main__":
         for name, obj in resumable.items():
             obj.load_state_dict(resume[name])
         rb.load_state_dict(resume["buffer"])
-        set_rng_state(resume["rng"], envs.action_space)
+        torch.set_rng_state(resume["rng"]["torch"])
+        torch.cuda.set_rng_state_all(resume["rng"]["cuda"])
+        envs.action_space.np_random.bit_generator.state = json.loads(resume["rng"]["action_space"])
         next_eval, wall_time_before = resume["next_eval"], resume["wall_time_s"]
         resumed_at = [*resume["resumed_at"], global_step]
         resumed_provenance = [*resume["resumed_provenance"], provenance()]  # and the commit that goes on from there
@@ -790,7 +769,10 @@ if __name__ == "__main__":
     def resume_state() -> dict:
         """All that --resume needs, except the envs' mid-episode states: a resumed run starts new episodes."""
         state = {name: obj.state_dict() for name, obj in resumable.items()}
-        state.update(buffer=rb.state_dict(), rng=rng_state(envs.action_space), global_step=global_step, next_eval=next_eval)
+        # the random streams that the resumed run goes on drawing from: torch's and the action space's
+        rng = dict(torch=torch.get_rng_state(), cuda=torch.cuda.get_rng_state_all())
+        rng.update(action_space=json.dumps(envs.action_space.np_random.bit_generator.state))
+        state.update(buffer=rb.state_dict(), rng=rng, global_step=global_step, next_eval=next_eval)
         state.update(wall_time_s=time.time() - start_time, resumed_at=resumed_at, args=asdict(args))
         return {**state, "provenance": run_provenance, "resumed_provenance": resumed_provenance}
 

@@ -228,12 +228,13 @@ def env_features(obs: torch.Tensor, absorbing: bool) -> torch.Tensor:
     return obs[..., :-1].contiguous() if absorbing else obs
 
 
-def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, absorbing_reward, gamma: float) -> torch.Tensor:
-    """V(s), with V(s_abs) = r(s_abs) / (1 - gamma) at s_abs: the exact value of a self-loop, computed from
-    its reward, never learned. `absorbing_reward` None: no absorbing states."""
-    if absorbing_reward is None:
+def with_absorbing_value(values: torch.Tensor, obs: torch.Tensor, reward_net, classifier, args) -> torch.Tensor:
+    """V(s), with V(s_abs) = r(s_abs) / (1 - gamma) at s_abs: the exact value of its self-loop, never learned, from the
+    reward that `policy_reward` earns there (R_phi's mu_abs, C_theta's logit_abs or the env's 0) for ever after an end."""
+    if not reward_net.absorbing:
         return values
-    return torch.where(obs[..., -1] == 1, absorbing_reward / (1.0 - gamma), values)
+    r_abs = {"reward": reward_net.out_absorbing[0], "classifier": classifier.logit_absorbing}.get(args.policy_reward, 0.0)
+    return torch.where(obs[..., -1] == 1, r_abs / (1.0 - args.gamma), values)
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -452,15 +453,6 @@ def policy_reward(reward_net: RewardNet, classifier: Classifier, obs, actions, t
     return classifier(obs, actions) if kind == "classifier" else true_rewards
 
 
-def absorbing_reward(reward_net: RewardNet, classifier: Classifier, kind: str) -> torch.Tensor | None:
-    """`policy_reward` at s_abs, earned at every step for ever after an end (None without absorbing states)."""
-    if not reward_net.absorbing:
-        return None
-    if kind == "reward":
-        return reward_net.out_absorbing[0]
-    return classifier.logit_absorbing if kind == "classifier" else torch.zeros_like(classifier.logit_absorbing)
-
-
 @torch.no_grad()
 def td3_target(nets: tuple[RewardNet, Classifier, Actor, TwinQ], obs, actions, next_obs, terminations, true_rewards, args):
     """Clipped double-Q target r + gamma (1 - terminated) min_i Q'_i(s', pi'(s') + clipped noise), r of `policy_reward`."""
@@ -470,7 +462,7 @@ def td3_target(nets: tuple[RewardNet, Classifier, Actor, TwinQ], obs, actions, n
     low, high = actor_target.action_bias - actor_target.action_scale, actor_target.action_bias + actor_target.action_scale
     next_actions = (actor_target(next_obs) + noise * actor_target.action_scale).clamp(low, high)
     next_q = qf_target(next_obs, next_actions).min(0).values
-    next_q = with_absorbing_value(next_q, next_obs, absorbing_reward(reward_net, classifier, args.policy_reward), args.gamma)
+    next_q = with_absorbing_value(next_q, next_obs, reward_net, classifier, args)
     return rewards + args.gamma * (1.0 - terminations) * next_q
 
 
@@ -639,20 +631,6 @@ def save_atomic(state: dict, path: str):
     os.replace(path + ".tmp", path)
 
 
-def rng_state(action_space: gym.Space) -> dict:
-    """The random streams that the run draws from: torch's, and the action space's (the random phase's actions)."""
-    cuda = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []
-    space = json.dumps(action_space.np_random.bit_generator.state)
-    return {"torch": torch.get_rng_state(), "cuda": cuda, "action_space": space}
-
-
-def set_rng_state(state: dict, action_space: gym.Space):
-    torch.set_rng_state(state["torch"])
-    if state["cuda"] and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-    action_space.np_random.bit_generator.state = json.loads(state["action_space"])
-
-
 # flags that --resume may change; every other flag is the run's own
 RESUMABLE = ("resume", "total_timesteps", "checkpoint_freq", "save_model", "progress_freq", "torch_threads", "cuda")
 
@@ -772,8 +750,7 @@ if __name__ == "__main__":
 
     def value(obs: torch.Tensor) -> torch.Tensor:
         """TD3's V(s) = min(Q1, Q2)(s, pi(s)), the V of Eq. (10) (computed at s_abs from TD3's reward there)."""
-        r_abs = absorbing_reward(reward_net, classifier, args.policy_reward)
-        return with_absorbing_value(qf(obs, actor(obs)).min(0).values, obs, r_abs, args.gamma)
+        return with_absorbing_value(qf(obs, actor(obs)).min(0).values, obs, reward_net, classifier, args)
 
     def checkpoint(step: int) -> dict:
         """Everything needed to evaluate the learner or reuse the learned reward, loadable with weights_only=True."""
@@ -796,7 +773,9 @@ if __name__ == "__main__":
         for name, obj in resumable.items():
             obj.load_state_dict(resume[name])
         rb.load_state_dict(resume["buffer"])
-        set_rng_state(resume["rng"], env.action_space)
+        torch.set_rng_state(resume["rng"]["torch"])
+        torch.cuda.set_rng_state_all(resume["rng"]["cuda"])
+        env.action_space.np_random.bit_generator.state = json.loads(resume["rng"]["action_space"])
         next_eval, wall_time_before = resume["next_eval"], resume["wall_time_s"]
         resumed_at = [*resume["resumed_at"], global_step]
         resumed_provenance = [*resume["resumed_provenance"], provenance()]  # and the commit that goes on from there
@@ -814,7 +793,10 @@ if __name__ == "__main__":
     def resume_state() -> dict:
         """All that --resume needs, except the env's mid-episode state: a resumed run starts a new episode."""
         state = {name: obj.state_dict() for name, obj in resumable.items()}
-        state.update(buffer=rb.state_dict(), rng=rng_state(env.action_space), global_step=global_step, next_eval=next_eval)
+        # the random streams that the resumed run goes on drawing from: torch's and the action space's
+        rng = dict(torch=torch.get_rng_state(), cuda=torch.cuda.get_rng_state_all())
+        rng.update(action_space=json.dumps(env.action_space.np_random.bit_generator.state))
+        state.update(buffer=rb.state_dict(), rng=rng, global_step=global_step, next_eval=next_eval)
         state.update(wall_time_s=time.time() - start_time, resumed_at=resumed_at, args=asdict(args))
         return {**state, "provenance": run_provenance, "resumed_provenance": resumed_provenance}
 

@@ -184,9 +184,15 @@ def test_policy_reward_is_r_phis_mean_the_classifiers_logit_or_the_env_reward_an
     for kind in ("reward", "classifier", "env"):
         r = m.policy_reward(reward_net, classifier, obs, act, true, kind)
         torch.testing.assert_close(r, expected[kind].detach(), rtol=1e-4, atol=1e-5)
-        torch.testing.assert_close(m.absorbing_reward(reward_net, classifier, kind), at_end[kind].detach())
+        # V(s_abs) = r(s_abs) / (1 - gamma) with that end's reward; V of the env's states as given
+        at_abs, values = torch.cat([torch.zeros(2, OBS), torch.tensor([[0.0], [1.0]])], 1), torch.tensor([5.0, 7.0])
+        args = SimpleNamespace(policy_reward=kind, gamma=0.9)
+        v_abs = m.with_absorbing_value(values, at_abs, reward_net, classifier, args)
+        torch.testing.assert_close(v_abs, torch.stack([torch.tensor(5.0), at_end[kind].detach() / 0.1]))
     plain = m.RewardNet(OBS, ACT, (8,)), m.Classifier(OBS, ACT, (8,))
-    assert all(m.absorbing_reward(*plain, kind) is None for kind in ("reward", "classifier", "env"))
+    for kind in ("reward", "classifier", "env"):  # no absorbing states: the values unchanged, whatever the last feature
+        args = SimpleNamespace(policy_reward=kind, gamma=0.9)
+        assert torch.equal(m.with_absorbing_value(torch.tensor([5.0, 7.0]), at_abs, *plain, args), torch.tensor([5.0, 7.0]))
 
 
 def test_td3_target_uses_the_learned_reward_and_stops_at_termination():
