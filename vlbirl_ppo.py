@@ -872,11 +872,9 @@ if __name__ == "__main__":
             irl.update(expert_accuracy=(e_logits > 0).float().mean(), learner_accuracy=(l_logits < 0).float().mean())
             metrics |= {f"irl/{k}": v.item() for k, v in irl.items()}
             metrics |= {"losses/reward_loss": r_loss.item(), "irl/reward_mean_expert": mu[: len(e_obs)].mean().item()}
-        if absorbing:  # what R_phi, C_theta and V make of s_abs
-            with torch.no_grad():
-                s_a = (s_abs[None], a_0[None])
-                metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
-                metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
+        if absorbing:  # what R_phi and C_theta make of s_abs: their own parameters there
+            metrics["irl/reward_absorbing"] = reward_net.out_absorbing[0].item()
+            metrics["irl/classifier_logit_absorbing"] = classifier.logit_absorbing.item()
         metrics |= {k: float(v) for k, v in ppo_info.items()}
         returns_var = returns.var().item()  # how much of the returns' variance the values explain (1: all)
         explained = 1 - (returns - rollout["values"]).var().item() / returns_var if returns_var else math.nan

@@ -987,11 +987,9 @@ if __name__ == "__main__":
             irl.update(expert_accuracy=(e_logits > 0).float().mean(), learner_accuracy=(l_logits < 0).float().mean())
             metrics |= {f"irl/{k}": v.item() for k, v in irl.items()}
             metrics |= {"losses/reward_loss": r_loss.item(), "irl/reward_mean_expert": mu[: len(e_obs)].mean().item()}
-        if absorbing:  # what R_phi, C_theta and V make of s_abs
-            with torch.no_grad():
-                s_a = (s_abs[None], torch.as_tensor(a_0, device=device)[None])
-                metrics["irl/reward_absorbing"] = reward_net(*s_a)[0].item()
-                metrics["irl/classifier_logit_absorbing"] = classifier(*s_a).item()
+        if absorbing:  # what R_phi and C_theta make of s_abs: their own parameters there
+            metrics["irl/reward_absorbing"] = reward_net.out_absorbing[0].item()
+            metrics["irl/classifier_logit_absorbing"] = classifier.logit_absorbing.item()
         metrics["losses/qf_loss"], metrics["losses/actor_loss"] = qf_loss.item(), actor_loss.item()
         metrics["losses/alpha"], metrics["losses/entropy"] = log_alpha.exp().item(), -log_prob.mean().item()
         if args.autotune:

@@ -382,9 +382,7 @@ def test_algorithm_1_lines_5_to_8_and_the_irl_figures_are_the_same_text_in_the_t
     """The loop's classifier and reward steps (Algorithm 1, lines 5-8) and the IRL figures it logs are written out in
     each script's loop, to be read there beside the paper: the copies must not drift."""
     parts = [("        if args.reward_checkpoint:  # reward transfer", "        # Algorithm 1, line 9")]
-    parts += [
-        ('        metrics = {"irl/reward_true_corr"', "\n        if absorbing:  # what R_phi, C_theta and V make of s_abs")
-    ]
+    parts += [('        metrics = {"irl/reward_true_corr"', '            metrics["irl/classifier_logit_absorbing"]')]
     for first, last in parts:
         ours = loop_part(v, first, last)
         assert "Algorithm 1, line 8" in ours or "classifier_loss=c_loss" in ours
