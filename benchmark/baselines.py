@@ -46,7 +46,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmark.reward_agreement import correlation  # noqa: E402  (Pearson's and Spearman's, as for VLB-IRL's reward)
 from vlbirl_sac_assistive import EnvError, make_base_env  # noqa: E402  (gymnasium's envs, and Assistive Gym's adapted)
 from vlbirl_td3 import Args as TD3Args  # noqa: E402  (the off-policy generators' settings are the TD3 script's)
-from vlbirl_td3 import evaluation_seeds, provenance, resolve_defaults  # noqa: E402  (the VLB-IRL scripts' protocol)
+from vlbirl_td3 import evaluation_seeds, new_run_dir, provenance, resolve_defaults  # noqa: E402  (the VLB-IRL scripts' protocol)
 
 try:
     from imitation.algorithms.adversarial.airl import AIRL
@@ -414,11 +414,7 @@ if __name__ == "__main__":
     if args.method != "airl_transfer" and batch > len(data["obs"]):
         fail(f"{args.expert_data} holds {len(data['obs'])} transitions, fewer than a batch ({batch}): use more demonstrations")
 
-    stamp, run_dir = int(time.time()), args.resume
-    while not run_dir and os.path.exists(os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")):
-        stamp += 1
-    run_dir = run_dir or os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")
-    os.makedirs(run_dir, exist_ok=bool(resume))
+    run_dir = args.resume or new_run_dir(args)[1]  # made, never an existing one, as the VLB-IRL scripts' are
     # on resume, TensorBoard drops what the stopped run logged after its resume.pt, and goes on from there
     writer = SummaryWriter(run_dir, purge_step=resume["global_step"] + 1 if resume else None)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))

@@ -44,7 +44,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmark.baselines import episode_returns, fail, load_demos, shown, task_success_mean  # noqa: E402  (the baselines')
 from benchmark.reward_agreement import correlation  # noqa: E402  (Pearson's and Spearman's)
 from vlbirl_sac_assistive import EnvError, make_base_env  # noqa: E402  (gymnasium's envs, and Assistive Gym's adapted)
-from vlbirl_td3 import evaluation_seeds, provenance  # noqa: E402  (the VLB-IRL scripts' protocol)
+from vlbirl_td3 import evaluation_seeds, new_run_dir, provenance  # noqa: E402  (the VLB-IRL scripts' protocol)
 
 
 @dataclass
@@ -271,13 +271,7 @@ if __name__ == "__main__":
     if args.checkpoint_freq < 1:
         fail(f"--checkpoint-freq {args.checkpoint_freq} must be at least 1")
 
-    run_dir = args.resume
-    if not resume:
-        stamp = int(time.time())
-        while os.path.exists(os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")):
-            stamp += 1
-        run_dir = os.path.join(args.runs_dir, f"{args.env_id}__{args.exp_name}__{args.seed}__{stamp}")
-        os.makedirs(run_dir)
+    run_dir = args.resume or new_run_dir(args)[1]  # made, never an existing one, as the VLB-IRL scripts' are
     # on resume, TensorBoard drops what the stopped run logged after its resume.pt, and goes on from there
     writer = SummaryWriter(run_dir, purge_step=resume["global_step"] + 1 if resume else None)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
