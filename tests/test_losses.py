@@ -411,6 +411,8 @@ MAIN_PLUMBING = [
     ('    expert_returns = demos["episode_returns"]', "return float(np.linalg.norm(expert_returns[:n] - returns[:n]))"),
     ("    best_path, resume_path = ", '        rb.load_state_dict(resume["buffer"])'),
     ('        next_eval, wall_time_before = resume["next_eval"]', '        print(f"resumed {run_dir} at step'),
+    ('        torch.set_rng_state(resume["rng"]["torch"])', '        torch.cuda.set_rng_state_all(resume["rng"]["cuda"])'),
+    ("        # the random streams that the resumed run goes on", "rng = dict(torch=torch.get_rng_state(), cuda=torch.cuda"),
     ("        if sigterm():", "            sys.exit(143)"),
     ("        # once an iteration: a line on a terminal", '            metrics |= {"losses/reward_loss"'),
     ("            next_checkpoint = global_step + args.checkpoint_freq", "    # Final evaluation of the best checkpoint"),
