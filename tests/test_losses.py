@@ -412,7 +412,8 @@ MAIN_PLUMBING = [
     ("    best_path, resume_path = ", '        rb.load_state_dict(resume["buffer"])'),
     ('        next_eval, wall_time_before = resume["next_eval"]', '        print(f"resumed {run_dir} at step'),
     ('        torch.set_rng_state(resume["rng"]["torch"])', '        torch.cuda.set_rng_state_all(resume["rng"]["cuda"])'),
-    ("        # the random streams that the resumed run goes on", "rng = dict(torch=torch.get_rng_state(), cuda=torch.cuda"),
+    ("        state = {name: obj.state_dict() for name, obj in resumable.items()}", "cuda=torch.cuda.get_rng_state_all())"),
+    ("        state.update(buffer=rb.state_dict(), rng=rng", "global_step=global_step, next_eval=next_eval)"),
     ("        if sigterm():", "            sys.exit(143)"),
     ("        # once an iteration: a line on a terminal", '            metrics |= {"losses/reward_loss"'),
     ("            next_checkpoint = global_step + args.checkpoint_freq", "    # Final evaluation of the best checkpoint"),
@@ -432,6 +433,15 @@ MAIN_PLUMBING = [
         '                best = {**checkpoint(global_step), "eval_return": best_return}',
         "                save_atomic(best, best_path)",
     ),
+    (
+        "        if absorbing:  # what R_phi and C_theta make of s_abs",
+        'metrics["irl/classifier_logit_absorbing"] = classifier.',
+    ),
+    ('    warnings.filterwarnings("ignore", message=".*is out of date.*")', "see the note"),
+    ("    demos = load_demonstrations(args.expert_data, env", "args.num_expert_episodes)"),
+    ("    final_seeds, selection_seeds, ile_seeds = ", 'evaluation_seeds(demos["episode_seeds"], args)'),
+    ("            next_eval += args.eval_freq", "next_eval += args.eval_freq"),
+    ('    video_folder = os.path.join(run_dir, "videos")', "if args.capture_video else None"),
 ]
 
 
