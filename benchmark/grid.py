@@ -265,6 +265,18 @@ def machine() -> dict:
     }
 
 
+def new_record(out: str, started: float) -> str:
+    """A new grid_{time}.json in `out`, made (empty), never an existing one: two grids started in the same second into
+    one folder each keep a record (the second takes the next second's name)."""
+    stamp = int(started)
+    while True:
+        try:
+            with open(path := os.path.join(out, f"grid_{stamp}.json"), "x"):
+                return path
+        except FileExistsError:
+            stamp += 1
+
+
 if __name__ == "__main__":
     args = tyro.cli(Args, description=__doc__.splitlines()[0])
     if args.stage is not None:
@@ -315,7 +327,7 @@ if __name__ == "__main__":
         "machine": machine(),
         "started": time.time(),
     }
-    record_path = os.path.join(args.out, f"grid_{int(time.time())}.json")
+    record_path = new_record(args.out, record["started"])
 
     def save_record():
         with open(record_path, "w") as f:

@@ -645,6 +645,16 @@ def test_aggregate_without_runs(tmp_path):
     assert "run benchmark/grid.py first" in error_line("benchmark/aggregate.py", "--grid", str(tmp_path))
 
 
+def test_grids_started_in_the_same_second_into_one_folder_each_keep_their_record(tmp_path):
+    """Two grids launched together (one a core) into one --out: the second's record is a new file, never the first's."""
+    with open(tmp_path / "grid_1798118952.json", "w") as f:
+        f.write("the first grid's record")
+    second, third = (grid.new_record(str(tmp_path), 1798118952.7) for _ in range(2))
+    assert [os.path.basename(p) for p in (second, third)] == ["grid_1798118953.json", "grid_1798118954.json"]
+    with open(tmp_path / "grid_1798118952.json") as f:
+        assert f.read() == "the first grid's record"
+
+
 def test_aggregate_lists_a_grid_killed_before_any_run_ended_with_none_done(tmp_path):
     """A grid killed mid-run (a session's end) leaves its first record: no wall time, no runs_done; the tables say so."""
     machine = dict(cpu_count=2, processor="CPU", platform="Linux", python="3.11", torch="2.13.0", cuda=False)
