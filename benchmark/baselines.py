@@ -149,6 +149,17 @@ class Args:
     """episodes of the final evaluation of the best checkpoint (from the demonstrations' starts first)"""
 
 
+def resumed_settings(args_type: type, saved: dict, run_dir: str, description: str):
+    """A stopped run's own settings with the command line over them; one line and exit 2 if it changes any but
+    --torch-threads (--resume goes on with the settings it started with). Also iq_learn.py's."""
+    saved = args_type(**{**saved, "resume": run_dir})
+    args = tyro.cli(args_type, default=saved, description=description)
+    if changed := [k for k in asdict(saved) if k != "torch_threads" and getattr(args, k) != getattr(saved, k)]:
+        flags = ", ".join("--" + k.replace("_", "-") for k in changed)
+        fail(f"--resume goes on with the run's own settings; {flags} cannot change (only --torch-threads can)")
+    return args
+
+
 def fail(message: str):
     print(f"error: {message}", file=sys.stderr)
     sys.exit(2)
@@ -377,11 +388,7 @@ if __name__ == "__main__":
             fail(
                 f"{args.resume} was made by another version of baselines.py: resume it at {resume['provenance']['git_commit']}"
             )
-        saved = Args(**{**resume["args"], "resume": args.resume})
-        args = tyro.cli(Args, default=saved, description=__doc__.splitlines()[0])  # the command line, over them
-        if changed := [k for k in asdict(saved) if k != "torch_threads" and getattr(args, k) != getattr(saved, k)]:
-            flags = ", ".join("--" + k.replace("_", "-") for k in changed)
-            fail(f"--resume goes on with the run's own settings; {flags} cannot change (only --torch-threads can)")
+        args = resumed_settings(Args, resume["args"], args.resume, __doc__.splitlines()[0])
     if MISSING and args.method != "bc":
         fail(
             f"the baselines need imitation and stable-baselines3 ({MISSING}): "

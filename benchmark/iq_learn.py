@@ -41,7 +41,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from benchmark.baselines import episode_returns, fail, load_demos, shown, task_success_mean  # noqa: E402  (the baselines')
+from benchmark.baselines import episode_returns, fail, load_demos, resumed_settings, shown, task_success_mean  # noqa: E402  (the baselines')
 from benchmark.reward_agreement import correlation  # noqa: E402  (Pearson's and Spearman's)
 from vlbirl_sac_assistive import EnvError, make_base_env  # noqa: E402  (gymnasium's envs, and Assistive Gym's adapted)
 from vlbirl_td3 import evaluation_seeds, new_run_dir, provenance  # noqa: E402  (the VLB-IRL scripts' protocol)
@@ -239,11 +239,7 @@ if __name__ == "__main__":
             fail(
                 f"{args.resume} was made by another version of iq_learn.py: resume it at {resume['provenance']['git_commit']}"
             )
-        saved = Args(**{**resume["args"], "resume": args.resume})
-        args = tyro.cli(Args, default=saved, description=__doc__.split("\n\n")[0])  # the command line, over them
-        if changed := [k for k in asdict(saved) if k != "torch_threads" and getattr(args, k) != getattr(saved, k)]:
-            flags = ", ".join("--" + k.replace("_", "-") for k in changed)
-            fail(f"--resume goes on with the run's own settings; {flags} cannot change (only --torch-threads can)")
+        args = resumed_settings(Args, resume["args"], args.resume, __doc__.split("\n\n")[0])
     for key, value in ENV_DEFAULTS.get(args.env_id, ENV_DEFAULTS["HalfCheetah-v4"]).items():
         if getattr(args, key) is None:
             setattr(args, key, value)
