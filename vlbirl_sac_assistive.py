@@ -584,8 +584,10 @@ def load_demonstrations(path: str, env: gym.Env, num_episodes: int | None = None
     """A demonstration file of collect_experts.py, checked (one line and exit 2 if unfit), cut to its first `num_episodes`."""
     env_id = env.spec.id if env.spec else "ENV"
     if not os.path.exists(path):
+        beside = os.path.join(os.path.dirname(os.path.abspath(__file__)), path)  # a relative path, run from elsewhere
+        where = f"--expert-data {beside} (beside this script) or PATH" if os.path.exists(beside) else "--expert-data PATH"
         fail(
-            f"no demonstrations at {path}: give --expert-data PATH, or make them with "
+            f"no demonstrations at {path}: give {where}, or make them with "
             f"`python collect_experts.py --env-id {env_id} --algo sac --output {path}`"
         )
     try:

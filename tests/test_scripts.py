@@ -372,6 +372,19 @@ def test_missing_demos_name_the_command_that_makes_them(tmp_path):
     assert "python collect_experts.py --env-id Walker2d-v4" in msg
 
 
+@pytest.mark.parametrize("script, env_id", [("td3", TINY_ENV), ("ppo", DISCRETE_ENV), ("sac", TINY_ENV)])
+def test_run_from_another_folder_names_the_demos_beside_the_script(tmp_path, script, env_id):
+    """The default experts/{env-id}.npz is relative to the working folder: from elsewhere, the error names the file
+    shipped beside the script, and no run folder is made there."""
+    name = {"td3": "vlbirl_td3.py", "ppo": "vlbirl_ppo.py", "sac": "vlbirl_sac_assistive.py"}[script]
+    proc = run_script(name, "--env-id", env_id, cwd=str(tmp_path), check=False)
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert proc.returncode == 2 and len(errors) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    shipped = os.path.join(ROOT, "experts", f"{env_id}.npz")
+    assert f"no demonstrations at experts/{env_id}.npz: give --expert-data {shipped} (beside this script)" in errors[0]
+    assert os.listdir(tmp_path) == []
+
+
 def test_demos_of_another_env_name_both_shapes(tiny_demos):
     msg = bad("--env-id", "Hopper-v4", "--expert-data", tiny_demos)
     assert "(4,)" in msg and "(11,)" in msg and "(1,)" in msg and "(3,)" in msg
