@@ -222,13 +222,13 @@ def make_base_env(env_id: str) -> gym.Env:
         import assistive_gym  # noqa: F401  (registers its envs with the old gym)
         import gym as old_gym
     except ImportError as e:
-        sys.exit(f"error: {env_id} is an Assistive Gym env, and {e.name} is not installed: {ASSISTIVE_INSTALL}")
+        fail(f"{env_id} is an Assistive Gym env, and {e.name} is not installed: {ASSISTIVE_INSTALL}")
     name = env_id.removeprefix("assistive_gym:")
     try:
         env = old_gym.make(f"assistive_gym:{name}")
     except Exception as e:  # a dependency it imports late (Keras, ray), a missing mesh, an id it does not know
         message = str(e).splitlines()[0] if str(e) else ""
-        sys.exit(f"error: Assistive Gym could not make {name} ({type(e).__name__}: {message}): {ASSISTIVE_INSTALL}")
+        fail(f"Assistive Gym could not make {name} ({type(e).__name__}: {message}): {ASSISTIVE_INSTALL}")
     return AssistiveGymAdapter(env, name)
 
 
@@ -254,8 +254,8 @@ class SubprocessEnv:
 
     def receive(self):
         kind, value = self.conn.recv()
-        if kind == "error":
-            sys.exit(value)
+        if kind == "error":  # None: the env process has printed its one line (make_base_env's fail)
+            fail(value) if value else sys.exit(2)
         return value
 
     def reset(self, **kwargs):
@@ -287,10 +287,10 @@ def env_worker(conn, env_id: str, seed: int):
         env.close()
     except (EOFError, BrokenPipeError, ConnectionResetError):
         return
-    except SystemExit as e:  # make_base_env's one-line errors
-        conn.send(("error", str(e)))
+    except SystemExit:  # make_base_env's one-line error, printed
+        conn.send(("error", None))
     except Exception as e:
-        conn.send(("error", f"error: the env process of --async-env failed: {type(e).__name__}: {e}"))
+        conn.send(("error", f"the env process of --async-env failed: {type(e).__name__}: {e}"))
 
 
 def mlp(sizes: list[int], activation=nn.ReLU) -> nn.Sequential:
@@ -488,9 +488,9 @@ def load_expert(path: str) -> tuple[nn.Module, dict]:
             policy = ActorCritic(ckpt["obs_dim"], ckpt["act_dim"], hidden, ckpt["discrete"], ckpt["normalize_obs"])
         policy.load_state_dict(ckpt["actor"])
     except FileNotFoundError:
-        sys.exit(f"error: no expert checkpoint at {path}; train one with `python collect_experts.py --env-id ENV`")
+        fail(f"no expert checkpoint at {path}; train one with `python collect_experts.py --env-id ENV`")
     except Exception as e:  # a corrupt file or another program's checkpoint
-        sys.exit(f"error: {path} is not an expert checkpoint of collect_experts.py ({type(e).__name__}: {e})")
+        fail(f"{path} is not an expert checkpoint of collect_experts.py ({type(e).__name__}: {e})")
     return policy.eval(), ckpt
 
 
@@ -512,7 +512,7 @@ def load_resume(resume_path: str, args: Args, device: torch.device) -> dict:
     differ = [k for k in RESUME_MUST_MATCH if json.dumps(saved[k]) != json.dumps(getattr(args, k))]
     if differ:
         was, now = as_flags({k: saved[k] for k in differ}), as_flags({k: getattr(args, k) for k in differ})
-        sys.exit(f"error: {resume_path} was trained with {was}, not {now}: give its flags to resume it")
+        fail(f"{resume_path} was trained with {was}, not {now}: give its flags to resume it")
     return state
 
 
@@ -584,6 +584,11 @@ def evaluate_and_keep_best(
         torch.save(ckpt, best_path)
         best_return = mean_return
     return best_return
+
+
+def fail(message: str):
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
 
 
 def save_atomic(state: dict, path: str):
@@ -980,7 +985,7 @@ def import_minari():
     try:
         import minari
     except ImportError:
-        sys.exit("error: --from-minari and --minari-id need Minari: `pip install -r requirements-minari.txt`")
+        fail("--from-minari and --minari-id need Minari: `pip install -r requirements-minari.txt`")
     return minari
 
 
@@ -992,11 +997,11 @@ def demos_from_minari(dataset_id: str) -> tuple[dict[str, np.ndarray], str | Non
         folder = os.path.join(dataset_id, "data")
         dataset = minari.MinariDataset(folder) if os.path.isdir(folder) else minari.load_dataset(dataset_id)
     except Exception as e:  # its own error names what is missing (an unknown id, a broken folder)
-        sys.exit(f"error: --from-minari {dataset_id}: {type(e).__name__}: {str(e).splitlines()[0]}")
+        fail(f"--from-minari {dataset_id}: {type(e).__name__}: {str(e).splitlines()[0]}")
     episodes = list(dataset.iterate_episodes())
     seeds = [m.get("seed") for m in dataset.storage.get_episode_metadata(dataset.episode_indices)]
     if None in seeds:
-        sys.exit(f"error: --from-minari {dataset_id}: its episodes have no reset seed, which the evaluation's starts need")
+        fail(f"--from-minari {dataset_id}: its episodes have no reset seed, which the evaluation's starts need")
 
     def rows(key: str, **kw) -> np.ndarray:
         return np.concatenate([np.asarray(getattr(ep, key), **kw) for ep in episodes])
@@ -1058,36 +1063,32 @@ def library_versions() -> dict[str, str]:
 def check_env(args: Args):
     """Stop with a one-line error, before a run folder is made, if --env-id cannot be trained with --algo."""
     if is_assistive(args.env_id) and args.algo in ("ppo", "a2c"):
-        sys.exit(
-            f"error: --algo {args.algo} trains gymnasium envs only; {args.env_id} is an Assistive Gym env: use --algo sac"
-        )
+        fail(f"--algo {args.algo} trains gymnasium envs only; {args.env_id} is an Assistive Gym env: use --algo sac")
     if args.async_env and args.algo in ("ppo", "a2c"):
-        sys.exit(
-            f"error: --async-env is for --algo td3 and sac; {args.algo} already steps its {args.num_envs} envs in parallel"
-        )
+        fail(f"--async-env is for --algo td3 and sac; {args.algo} already steps its {args.num_envs} envs in parallel")
     if args.algo in ("td3", "sac") and args.learning_starts < 1:
-        sys.exit("error: --learning-starts must be at least 1: each update samples the transitions before its step")
+        fail("--learning-starts must be at least 1: each update samples the transitions before its step")
     if args.algo in ("td3", "sac") and args.total_timesteps <= args.learning_starts:
-        sys.exit(
-            f"error: --total-timesteps {args.total_timesteps} is not above --learning-starts {args.learning_starts}: the "
+        fail(
+            f"--total-timesteps {args.total_timesteps} is not above --learning-starts {args.learning_starts}: the "
             "expert would only act at random and never train; give more --total-timesteps or a smaller --learning-starts"
         )
     try:
         env = make_base_env(args.env_id)
     except gym.error.Error as e:
-        sys.exit(f"error: cannot make --env-id {args.env_id}: {e}")
+        fail(f"cannot make --env-id {args.env_id}: {e}")
     continuous = isinstance(env.action_space, gym.spaces.Box)
     if args.env_id.endswith("-v4") and "mujoco" in str(getattr(env.spec, "entry_point", "")):
         print(f"note: {args.env_id}, not the newer -v5: gymnasium's v4 MuJoCo envs are the closest to the paper's v3")
     env.close()
     if args.algo in ("td3", "sac") and not continuous:
-        sys.exit(f"error: --algo {args.algo} needs a continuous (Box) action space; {args.env_id} has discrete actions")
+        fail(f"--algo {args.algo} needs a continuous (Box) action space; {args.env_id} has discrete actions")
 
 
 def refuse_to_overwrite(*paths: str):
     for path in paths:
         if os.path.exists(path):
-            sys.exit(f"error: {path} exists; pass --overwrite to replace it, or choose another --output")
+            fail(f"{path} exists; pass --overwrite to replace it, or choose another --output")
 
 
 if __name__ == "__main__":
@@ -1103,7 +1104,7 @@ if __name__ == "__main__":
     if not args.overwrite:  # re-recording from a checkpoint leaves that checkpoint as it is
         refuse_to_overwrite(output, *([] if args.from_checkpoint or args.from_minari else [ckpt_out]))
     if args.minari_id and args.minari_id in import_minari().list_local_datasets():  # a dataset is never overwritten
-        sys.exit(f"error: the Minari dataset {args.minari_id} exists; choose another --minari-id")
+        fail(f"the Minari dataset {args.minari_id} exists; choose another --minari-id")
     torch.set_num_threads(args.torch_threads)
     torch.set_flush_denormal(True)  # denormal floats in Adam's moments made each update about 2x slower on CPUs
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
@@ -1115,7 +1116,7 @@ if __name__ == "__main__":
     else:
         check_env(args)
         if args.resume and not os.path.exists(os.path.join(args.resume, "resume.pt")):
-            sys.exit(f"error: {args.resume} holds no resume.pt; give the folder of a run of this script")
+            fail(f"{args.resume} holds no resume.pt; give the folder of a run of this script")
         run_dir = args.resume or new_run_dir(args)
         random.seed(args.seed)
         np.random.seed(args.seed)
@@ -1145,7 +1146,7 @@ if __name__ == "__main__":
     else:
         policy, ckpt = load_expert(checkpoint_path)
         if ckpt["env_id"] != args.env_id:
-            sys.exit(f"error: {checkpoint_path} is an expert for {ckpt['env_id']}, not --env-id {args.env_id}")
+            fail(f"{checkpoint_path} is an expert for {ckpt['env_id']}, not --env-id {args.env_id}")
         seeds = list(range(args.demo_seed, args.demo_seed + args.num_episodes))
         demos = record_demonstrations(policy, args.env_id, seeds)
         meta = {"env_id": args.env_id, "algo": ckpt["algo"], "training_steps": ckpt["training_steps"]}

@@ -63,9 +63,11 @@ def run_script(
 
 
 def error_line(script: str, *args: str) -> str:
-    """Run a script on bad input: it must fail with exactly one `error:` line on stderr and no traceback."""
+    """Run a script on bad input: it must fail with exactly one `error:` line on stderr and no traceback; the four
+    scripts of the repo's root exit 2 on it, as tyro does on a bad flag."""
     proc = run_script(script, *args, check=False)
-    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert proc.returncode == 2 if "/" not in script else proc.returncode != 0, (proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
     assert len(lines) == 1, proc.stderr
     return lines[0]

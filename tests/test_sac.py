@@ -305,7 +305,9 @@ def test_an_assistive_env_that_fails_to_build_is_one_line_naming_the_installer(m
     monkeypatch.setitem(sys.modules, "gym", SimpleNamespace(make=make))
     with pytest.raises((v.EnvError, SystemExit)) as caught:
         module.make_base_env("FeedingSawyer-v1")
-    msg = str(caught.value)
+    # the SAC script raises its EnvError for its caller to print; collect_experts prints its line and exits 2
+    msg = str(caught.value) if caught.type is v.EnvError else capsys.readouterr().err.removesuffix("\n")
+    assert caught.type is v.EnvError or (caught.value.code == 2 and msg.startswith("error: "))
     assert "\n" not in msg and type(failure).__name__ in msg and str(failure).splitlines()[0] in msg
     assert "could not make FeedingSawyer-v1" in msg and "bash scripts/install_assistive_gym.sh" in msg
 
@@ -419,7 +421,7 @@ def test_collect_says_once_why_v4_and_hides_gymnasiums_warning_in_both_processes
     assert "out of date" not in proc.stderr  # made four times here: to train, in the env's process, to evaluate, to record
 
 
-def test_async_env_steps_as_the_env_does_and_passes_on_its_failure():
+def test_async_env_steps_as_the_env_does_and_passes_on_its_failure(capsys):
     env, local = collect_experts.SubprocessEnv(CONTINUOUS_ARM_ENV, 3), collect_experts.make_env(CONTINUOUS_ARM_ENV, 3)
     try:
         np.testing.assert_array_equal(env.reset(seed=5)[0], local.reset(seed=5)[0])
@@ -430,8 +432,10 @@ def test_async_env_steps_as_the_env_does_and_passes_on_its_failure():
             np.testing.assert_array_equal(got, want)
     finally:
         env.close()
-    with pytest.raises(SystemExit, match="^error: the env process of --async-env failed: NameNotFound"):
+    with pytest.raises(SystemExit) as stop:
         collect_experts.SubprocessEnv("NoSuchEnv-v0", 1)
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.startswith("error: the env process of --async-env failed: NameNotFound")
 
 
 def test_collect_refuses_the_flags_it_cannot_honour(tmp_path):
