@@ -254,8 +254,10 @@ class SubprocessEnv:
 
     def receive(self):
         kind, value = self.conn.recv()
-        if kind == "error":  # None: the env process has printed its one line (make_base_env's fail)
-            fail(value) if value else sys.exit(2)
+        if kind == "error":
+            if value:
+                fail(value)
+            sys.exit(2)  # None: the env process has printed its one line (make_base_env's fail)
         return value
 
     def reset(self, **kwargs):
