@@ -560,7 +560,7 @@ def test_aggregate_marks_the_best_and_the_methods_welch_cannot_tell_apart(tmp_pa
     assert f"**{best:.1f} +- {np.std(returns['gail'], ddof=1):.1f}**" in rows["GAIL"]  # the sample std
     assert rows["VLB-IRL"].rstrip(" |").endswith("†")  # p ~ 0.7: not told apart from GAIL
     assert "†" not in rows["AIRL"] and "†" not in rows["BC"]  # far below: different at p < 0.01
-    assert rows["DAC (TD3/SAC on C_theta's logit)"].endswith("| 40.0 ‡ (1) |") and "‡" not in rows["BC"]
+    assert rows["DAC (TD3/SAC/PPO on C_theta's logit)"].endswith("| 40.0 ‡ (1) |") and "‡" not in rows["BC"]
     assert "| random | 0.0 |" in text and "| expert | 100.0 +- 0.0 |" in text  # one random value: no spread shown
     assert "## Noisy demonstrations" not in text  # no noisy runs, no noisy table
     with open(os.path.join(out, "runs.csv")) as f:
@@ -596,7 +596,7 @@ def test_aggregate_gives_the_iqm_and_the_probability_of_improvement_with_their_i
     # BC on seeds 1-2: on Hopper 2 of VLB-IRL's 6 pairs are ahead (0.91, 0.92 > 0.905), on Ant 4 of 6: (1/3 + 2/3) / 2
     assert rows["BC"][0] == "2" and rows["BC"][2].startswith("0.50 [")
     assert rows["AIRL"][0] == "1" and rows["AIRL"][1].endswith("‡") and rows["AIRL"][2] == "1.00 ‡ |"
-    assert rows["DAC (TD3/SAC on C_theta's logit)"] == ["none on Ant-v4", "-", "- |"]
+    assert rows["DAC (TD3/SAC/PPO on C_theta's logit)"] == ["none on Ant-v4", "-", "- |"]
     x = np.random.default_rng(1).random((3, 4))  # the same scores, the same interval: the tables repeat exactly
     assert aggregate.interval(x, aggregate.metrics.aggregate_iqm) == aggregate.interval(x, aggregate.metrics.aggregate_iqm)
 
