@@ -254,10 +254,8 @@ class SubprocessEnv:
 
     def receive(self):
         kind, value = self.conn.recv()
-        if kind == "error":
-            if value:
-                fail(value)
-            sys.exit(2)  # None: the env process has printed its one line (make_base_env's fail)
+        if kind == "error":  # None: the env process has printed its one line (make_base_env's fail)
+            fail(value) if value else sys.exit(2)
         return value
 
     def reset(self, **kwargs):
