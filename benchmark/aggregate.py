@@ -320,8 +320,9 @@ def grid_record(grid: str) -> str:
         m = rec["machine"]
         wall = f"{rec['wall_time_s'] / 60:.1f} min" if "wall_time_s" in rec else "stopped before its end"
         wall = f"stopped (Ctrl-C) after {wall}" if rec.get("stopped") else wall
+        stopped = f" ({rec['runs_stopped']} more stopped by SIGTERM, resumable)" if rec.get("runs_stopped") else ""
         lines.append(
-            f"- `{rec['command']}`: {wall}, {rec.get('runs_done', 0)} runs; {m['cpu_count']} CPUs, {m['processor']}, "
+            f"- `{rec['command']}`: {wall}, {rec.get('runs_done', 0)} runs{stopped}; {m['cpu_count']} CPUs, {m['processor']}, "
             f"{m['platform']}, python {m['python']}, torch {m['torch']}, CUDA {m['cuda']}"
         )
     return "\n".join(lines)

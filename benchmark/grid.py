@@ -4,9 +4,9 @@ Each cell is one run of a VLB-IRL script or of benchmark/baselines.py, in its ow
 `{out}/runs/{env}/{demos}/{method}/seed{n}/` (`{out}` is one folder per budget, benchmark/results/grid-{budget}),
 with its log (log.txt) and the run folder that writes summary.json. A cell with a summary.json of the cell's env
 steps is skipped, so an interrupted grid resumes where it stopped. A VLB-IRL, IQ-Learn, GAIL or AIRL cell whose run
-was stopped goes on from its resume.pt (the script's --resume); a BC or transfer cell whose run failed or was
-stopped, and any cell that ran for other env steps (`--steps`), is run again in a new run folder beside the old one
-(nothing is deleted). The transfer methods train a fresh learner on the frozen reward of the same cell's vlbirl
+was stopped (Ctrl-C, or SIGTERM to its run: the grid counts it as stopped, not failed) goes on from its resume.pt
+(the script's --resume); a BC or transfer cell whose run failed or was stopped, and any cell that ran for other env
+steps (`--steps`), is run again in a new run folder beside the old one (nothing is deleted). The transfer methods train a fresh learner on the frozen reward of the same cell's vlbirl
 (best.pt) or airl (reward.pt) run.
 At the end it runs `python benchmark/aggregate.py --grid {out} --out {tables}` for the tables and plots.
 
@@ -336,7 +336,7 @@ if __name__ == "__main__":
     save_record()
     env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"}  # gymnasium's "-v4 is out of date"
     launcher = Launcher(args)
-    running, failed, done, start = {}, [], 0, time.time()
+    running, failed, paused, done, start = {}, [], [], 0, time.time()
     try:
         while pending or running:
             for cell, handle in list(running.items()):
@@ -344,15 +344,20 @@ if __name__ == "__main__":
                 if returncode is not None:
                     del running[cell]
                     done += 1
-                    status = "done" if returncode == 0 else f"FAILED (exit {returncode}, see its log.txt)"
-                    if returncode != 0:
+                    if returncode == 0:
+                        status = "done"
+                        if cell[2] in VLBIRL:  # R_phi against the true reward, from the run's best.pt, into its folder
+                            summary = finished(cell_dir(args.out, *cell), args.steps or BUDGETS[args.budget][cell[0]])
+                            with open(os.path.join(cell_dir(args.out, *cell), "log.txt"), "a") as log:
+                                agreement = [sys.executable, "benchmark/reward_agreement.py", os.path.dirname(summary)]
+                                subprocess.run(agreement, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
+                    elif returncode in (143, -signal.SIGTERM):  # resume.pt written (the VLB-IRL scripts exit 143 on it)
+                        status = "stopped by SIGTERM (this grid's command goes on with it)"
+                        paused.append(cell)
+                    else:
+                        status = f"FAILED (exit {returncode}, see its log.txt)"
                         failed.append(cell)
-                    elif cell[2] in VLBIRL:  # R_phi against the true reward, from the run's best.pt, into its folder
-                        summary = finished(cell_dir(args.out, *cell), args.steps or BUDGETS[args.budget][cell[0]])
-                        with open(os.path.join(cell_dir(args.out, *cell), "log.txt"), "a") as log:
-                            agreement = [sys.executable, "benchmark/reward_agreement.py", os.path.dirname(summary)]
-                            subprocess.run(agreement, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
-                    record["runs_done"] = done - len(failed)
+                    record["runs_done"] = done - len(failed) - len(paused)
                     save_record()
                     print(
                         f"[{done}/{total}, {(time.time() - start) / 60:.1f} min] {' '.join(map(str, cell))}: {status}",
@@ -362,10 +367,10 @@ if __name__ == "__main__":
                 if len(running) >= args.jobs:
                     break
                 env_id, demos, method, seed = cell
-                if method in DEPENDS and (env_id, demos, DEPENDS[method], seed) in failed:
+                if method in DEPENDS and (env_id, demos, DEPENDS[method], seed) in failed + paused:
                     pending.remove(cell)
                     failed.append(cell)
-                    print(f"skipped {' '.join(map(str, cell))}: its {DEPENDS[method]} run failed", flush=True)
+                    print(f"skipped {' '.join(map(str, cell))}: its {DEPENDS[method]} run did not finish", flush=True)
                     continue
                 steps = args.steps or BUDGETS[args.budget][env_id]
                 cmd = command(args, *cell, steps)
@@ -388,7 +393,7 @@ if __name__ == "__main__":
                 handle[0].wait()
         record.update(wall_time_s=time.time() - start, stopped=True)
         save_record()
-        left = len(pending) + len(running) + len(failed)
+        left = len(pending) + len(running) + len(failed) + len(paused)
         cells = "the local runs stopped" if launcher.executor is None else "jobs submitted through submitit not waited for"
         print(
             f"\nstopped with {left} of {total} runs to go ({cells}); `python {' '.join(sys.argv)}` goes on: finished runs "
@@ -397,8 +402,8 @@ if __name__ == "__main__":
             flush=True,
         )
         sys.exit(130)
-    record.update(wall_time_s=time.time() - start, runs_failed=len(failed))
+    record.update(wall_time_s=time.time() - start, runs_failed=len(failed), runs_stopped=len(paused))
     save_record()
-    print(f"grid finished in {(time.time() - start) / 60:.1f} min; {len(failed)} failed", flush=True)
+    print(f"grid finished in {(time.time() - start) / 60:.1f} min; {len(failed)} failed, {len(paused)} stopped", flush=True)
     tables = subprocess.run([sys.executable, "benchmark/aggregate.py", "--grid", args.out, "--out", args.tables])
-    sys.exit(1 if failed or tables.returncode else 0)
+    sys.exit(1 if failed or paused or tables.returncode else 0)

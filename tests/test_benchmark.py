@@ -427,6 +427,33 @@ def test_ctrl_c_stops_a_grid_and_its_running_cell_in_one_line_each(tmp_path):
     assert "stopped (Ctrl-C) after" in aggregate.grid_record(out)  # the tables do not list it as a finished grid
 
 
+def test_a_cell_stopped_by_sigterm_is_recorded_as_stopped_not_failed_and_the_same_command_finishes_it(tmp_path):
+    """`kill PID` of a cell's run (how a long cell is paused): the run writes resume.pt and exits 143; the grid counts
+    the cell as stopped, not failed (its record, the tables' list of grids), and the same command goes on with it."""
+    out = str(tmp_path / "grid")
+    flags = ("--envs", TINY_ENV, "--methods", "vlbirl", "--demos", "optimal", "--seeds", "1", "--steps", "4000")
+    flags = (*flags, "--out", out, "--tables", str(tmp_path / "tables"))
+    cell = grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1)
+    proc = start_until("benchmark/grid.py", *flags, until=os.path.join(cell, "*", "resume.pt"))
+    with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
+        (run_pid,) = map(int, f.read().split())
+    os.kill(run_pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1 and "Traceback" not in err, err
+    (record,) = glob.glob(os.path.join(out, "grid_*.json"))
+    with open(record) as f:
+        assert {k: v for k, v in json.load(f).items() if k.startswith("runs_")} == {
+            "runs_done": 0,
+            "runs_failed": 0,
+            "runs_stopped": 1,
+        }
+    assert "0 runs (1 more stopped by SIGTERM, resumable)" in aggregate.grid_record(out)
+    proc = run_script("benchmark/grid.py", *flags)
+    assert f"1 runs to go in {out}" in proc.stdout and "optimal vlbirl 1: done" in proc.stdout, proc.stdout
+    with open(os.path.join(cell, "log.txt")) as f:
+        assert [line for line in f if line.startswith("$ ")][-1].split()[-2] == "--resume"
+
+
 def test_grid_medium_stages_name_their_cells():
     flags = ("--budget", "medium", "--out", "/nonexistent/grid", "--dry-run")
     stage1 = run_script("benchmark/grid.py", *flags, "--stage", "1").stdout
