@@ -6,8 +6,8 @@ with its log (log.txt) and the run folder that writes summary.json. A cell with 
 steps is skipped, so an interrupted grid resumes where it stopped. A VLB-IRL, IQ-Learn, GAIL or AIRL cell whose run
 was stopped (Ctrl-C, or SIGTERM to its run: the grid counts it as stopped, not failed) goes on from its resume.pt
 (the script's --resume); a BC or transfer cell whose run failed or was stopped, and any cell that ran for other env
-steps (`--steps`), is run again in a new run folder beside the old one (nothing is deleted). The transfer methods train a fresh learner on the frozen reward of the same cell's vlbirl
-(best.pt) or airl (reward.pt) run.
+steps (`--steps`), is run again in a new run folder beside the old one (nothing is deleted). The transfer methods
+train a fresh learner on the frozen reward of the same cell's vlbirl (best.pt) or airl (reward.pt) run.
 At the end it runs `python benchmark/aggregate.py --grid {out} --out {tables}` for the tables and plots.
 
 Demonstrations: optimal (experts/{env}.npz), noisy (experts/{env}-noisy.npz), and the few-demonstration regime
