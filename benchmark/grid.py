@@ -351,7 +351,7 @@ if __name__ == "__main__":
                             with open(os.path.join(cell_dir(args.out, *cell), "log.txt"), "a") as log:
                                 agreement = [sys.executable, "benchmark/reward_agreement.py", os.path.dirname(summary)]
                                 subprocess.run(agreement, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
-                    elif returncode in (143, -signal.SIGTERM):  # resume.pt written (the VLB-IRL scripts exit 143 on it)
+                    elif returncode in (143, -signal.SIGTERM):  # the VLB-IRL scripts' exit on it; the others die by it (-15)
                         status = "stopped by SIGTERM (this grid's command goes on with it)"
                         paused.append(cell)
                     else:
