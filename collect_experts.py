@@ -31,6 +31,7 @@ import subprocess
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Annotated, Literal
 
@@ -96,7 +97,7 @@ class Args:
     keep_evaluated: bool = False
     """keep every evaluation's policy as evaluated/{step}.pt, to rank them on more episodes (rank_experts.py)"""
     checkpoint_freq: int = 50_000
-    """write a resumable training checkpoint every this many steps"""
+    """write a resumable training checkpoint every this many steps, and on SIGTERM"""
     log_freq: int = 5_000
     """print progress every this many steps"""
 
@@ -275,8 +276,10 @@ class SubprocessEnv:
 
 def env_worker(conn, env_id: str, seed: int):
     """The loop of SubprocessEnv's process: make the env, then reset, step or close it on request. A Ctrl-C is the
-    learner's to handle, and a learner that has gone (a closed pipe) ends this process without a word."""
+    learner's to handle, as is a SIGTERM (it ends training at its next step), and a learner that has gone (a closed
+    pipe) ends this process without a word."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     warnings.filterwarnings("ignore", message=".*is out of date.*")  # as in the learner's process (a spawned one starts anew)
     try:
         env = make_env(env_id, seed)
@@ -729,8 +732,11 @@ def new_run_dir(args: Args) -> str:
             return run_dir
 
 
-def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
-    """TD3 or SAC on the true reward, one update per env step; returns the path of the best expert checkpoint."""
+def train_off_policy(
+    args: Args, run_dir: str, writer: SummaryWriter, device: torch.device, sigterm: Callable[[], bool]
+) -> str | None:
+    """TD3 or SAC on the true reward, one update per env step; returns the path of the best expert checkpoint, or None
+    where sigterm() stopped it (resume.pt then holds the steps done)."""
     env = SubprocessEnv(args.env_id, args.seed) if args.async_env else make_env(args.env_id, args.seed)
     obs_dim, act_dim = int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
     learner = (TD3 if args.algo == "td3" else SAC)(args, obs_dim, act_dim, env.action_space.low, env.action_space.high, device)
@@ -748,10 +754,20 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
         best_return = best_so_far(best_path, state["best_return"])
         print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
 
+    def resume_state(step: int) -> dict:
+        """All that --resume needs, except the env's mid-episode state: a resumed run starts a new episode."""
+        state = {key: getattr(learner, key).state_dict() for key in learner.state_keys}
+        state.update(buffer=rb.state_dict(), global_step=step, best_return=best_return, args=asdict(args))
+        return {**state, "wall_time_s": time_before + time.time() - start_time, "versions": library_versions()}
+
     obs, _ = env.reset(seed=args.seed + start_step)
     recent_returns: list[float] = []
     start_time = window_time = time.time()
     for global_step in range(start_step, args.total_timesteps):
+        if sigterm():  # the step before has ended whole
+            save_atomic(resume_state(global_step), resume_path)
+            env.close()
+            return None
         if global_step < args.learning_starts:
             action = env.action_space.sample()
         else:
@@ -786,10 +802,7 @@ def train_off_policy(args: Args, run_dir: str, writer: SummaryWriter, device: to
             wall = time_before + time.time() - start_time
             best_return = evaluate_and_keep_best(learner.actor, args, env, step, best_return, best_path, wall, writer, device)
         if step % args.checkpoint_freq == 0 or step == args.total_timesteps:
-            state = {key: getattr(learner, key).state_dict() for key in learner.state_keys}
-            state.update(buffer=rb.state_dict(), global_step=step, best_return=best_return, args=asdict(args))
-            state.update(wall_time_s=time_before + time.time() - start_time, versions=library_versions())
-            save_atomic(state, resume_path)
+            save_atomic(resume_state(step), resume_path)
     sps = (args.total_timesteps - start_step) / (time.time() - start_time)
     print(f"trained steps {start_step}-{args.total_timesteps} at SPS {sps:.0f}", flush=True)
     env.close()
@@ -812,9 +825,12 @@ def actor_critic_loss(agent: "ActorCritic", obs, actions, old_logp, advantages, 
     return pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy, pg_loss, v_loss, entropy
 
 
-def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: torch.device) -> str:
+def train_actor_critic(
+    args: Args, run_dir: str, writer: SummaryWriter, device: torch.device, sigterm: Callable[[], bool]
+) -> str | None:
     """PPO (Schulman et al., 2017), or A2C with --algo a2c: one plain policy-gradient step per rollout, no ratio
-    clipping, no epochs (synchronous A2C, Mnih et al., 2016). Returns the path of the best expert checkpoint."""
+    clipping, no epochs (synchronous A2C, Mnih et al., 2016). Returns the path of the best expert checkpoint, or None
+    where sigterm() stopped it (resume.pt then holds the rollouts done)."""
     a2c = args.algo == "a2c"
     # SAME_STEP autoreset: the step that ends an episode returns the next episode's first observation, and the
     # real last observation in info["final_obs"], which a truncated step bootstraps from.
@@ -853,17 +869,32 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
         best_return = best_so_far(best_path, state["best_return"])
         print(f"resumed {run_dir} at step {start_step} (best evaluation so far {best_return:.1f})", flush=True)
 
+    def resume_state() -> dict:
+        """All that --resume needs, except the envs' mid-episode states: a resumed run starts new episodes."""
+        state = dict(agent=agent.state_dict(), optimizer=optimizer.state_dict(), global_step=global_step)
+        state.update(best_return=best_return, wall_time_s=time_before + time.time() - start_time)
+        state.update(versions=library_versions(), args=asdict(args))
+        if args.normalize_reward:
+            rms = envs.return_rms
+            state["return_rms"] = {k: torch.as_tensor(getattr(rms, k)) for k in ("mean", "var", "count")}
+        return state
+
     n, t_steps = args.num_envs, args.num_steps
     obs_buf = torch.zeros(t_steps, n, obs_dim, device=device)
     act_buf = torch.zeros((t_steps, n) if discrete else (t_steps, n, act_dim), device=device)
     logp_buf, rew_buf, done_buf, val_buf = (torch.zeros(t_steps, n, device=device) for _ in range(4))
     batch = n * t_steps
     next_obs = torch.as_tensor(envs.reset(seed=args.seed + start_step)[0], dtype=torch.float32, device=device)
-    global_step, next_eval, next_ckpt, next_log = start_step, start_step + args.eval_freq, start_step + args.checkpoint_freq, 0
+    global_step, next_ckpt, next_log = start_step, start_step + args.checkpoint_freq, 0
+    next_eval = (start_step // args.eval_freq + 1) * args.eval_freq  # on the same steps as a run that never stopped
     recent_returns: list[float] = []
     start_time = window_time = time.time()
     window_start = start_step
     while global_step < args.total_timesteps:
+        if sigterm():  # the rollout and update before have ended whole
+            save_atomic(resume_state(), resume_path)
+            envs.close()
+            return None
         for t in range(t_steps):
             if args.normalize_obs:
                 agent.update_obs_stats(next_obs)
@@ -933,13 +964,7 @@ def train_actor_critic(args: Args, run_dir: str, writer: SummaryWriter, device: 
             )
         if global_step >= next_ckpt or global_step >= args.total_timesteps:
             next_ckpt += args.checkpoint_freq
-            state = dict(agent=agent.state_dict(), optimizer=optimizer.state_dict(), global_step=global_step)
-            state.update(best_return=best_return, wall_time_s=time_before + time.time() - start_time)
-            state.update(versions=library_versions(), args=asdict(args))
-            if args.normalize_reward:
-                rms = envs.return_rms
-                state["return_rms"] = {k: torch.as_tensor(getattr(rms, k)) for k in ("mean", "var", "count")}
-            save_atomic(state, resume_path)
+            save_atomic(resume_state(), resume_path)
     print(f"trained steps {start_step}-{global_step} at SPS {(global_step - start_step) / (time.time() - start_time):.0f}")
     envs.close()
     return best_path
@@ -1124,20 +1149,25 @@ if __name__ == "__main__":
         writer = SummaryWriter(run_dir)
         writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
         train_start = time.time()
+        sigterm = []  # SIGTERM (`timeout`, Slurm, a session's end) stops training at its next step, resume.pt written
+        signal.signal(signal.SIGTERM, lambda signum, frame: sigterm.append(signum))
         try:
-            checkpoint_path = TRAINERS[args.algo](args, run_dir, writer, device)
-        except KeyboardInterrupt:  # Ctrl-C: one line that says how to go on, not a traceback
+            checkpoint_path = TRAINERS[args.algo](args, run_dir, writer, device, lambda: bool(sigterm))
+        except KeyboardInterrupt:  # Ctrl-C
+            checkpoint_path = None
+        if checkpoint_path is None:  # stopped: one line that says how to go on, not a traceback
             resume_path = os.path.join(run_dir, "resume.pt")
             if os.path.exists(resume_path):
                 saved_step = torch.load(resume_path, mmap=True, weights_only=True)["global_step"]
                 command = shlex.join([sys.argv[0], *sys.argv[1:], *([] if args.resume else ["--resume", run_dir])])
-                print(f"\nstopped; `python {command}` goes on from step {saved_step}", file=sys.stderr)
+                why = "stopped by SIGTERM" if sigterm else "stopped"
+                print(f"\n{why}; `python {command}` goes on from step {saved_step}", file=sys.stderr)
             else:
                 print(
                     f"\nstopped before the first resume.pt (every {args.checkpoint_freq} steps): nothing to resume",
                     file=sys.stderr,
                 )
-            sys.exit(130)
+            sys.exit(143 if sigterm else 130)
         writer.close()
         print(f"training took {(time.time() - train_start) / 60:.1f} min; best checkpoint {checkpoint_path}", flush=True)
 

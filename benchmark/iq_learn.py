@@ -27,6 +27,7 @@ import json
 import math
 import os
 import random
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -68,7 +69,7 @@ class Args:
     resume: Annotated[str | None, shown("off", "RUN_DIR")] = None
     """continue a stopped run from its folder's resume.pt, with the run's own settings"""
     checkpoint_freq: int = 20_000
-    """write resume.pt (everything --resume needs) every this many env steps"""
+    """write resume.pt (everything --resume needs) every this many env steps, and on SIGTERM"""
 
     # IQ-Learn (the settings of its authors' MuJoCo runs)
     value_loss: Annotated[Literal["v0", "value"] | None, shown("v0 on Hopper and Walker2d, else value", "{v0,value}")] = None
@@ -268,6 +269,8 @@ if __name__ == "__main__":
         fail(f"--checkpoint-freq {args.checkpoint_freq} must be at least 1")
 
     run_dir = args.resume or new_run_dir(args)[1]  # made, never an existing one, as the VLB-IRL scripts' are
+    sigterm = []  # SIGTERM (`timeout`, Slurm, the grid's submitit checkpoint) from here on: resume.pt at the next step
+    signal.signal(signal.SIGTERM, lambda signum, frame: sigterm.append(signum))
     # on resume, TensorBoard drops what the stopped run logged after its resume.pt, and goes on from there
     writer = SummaryWriter(run_dir, purge_step=resume["global_step"] + 1 if resume else None)
     writer.add_text("hyperparameters", "|param|value|\n|-|-|\n" + "\n".join(f"|{k}|{v}|" for k, v in vars(args).items()))
@@ -323,10 +326,19 @@ if __name__ == "__main__":
         state.update(torch_rng=torch.get_rng_state(), wall_time_s=time.time() - start_time, resumed_at=resumed_at)
         return {**state, "args": asdict(args), "provenance": run_provenance, "resumed_provenance": resumed_provenance}
 
+    def save_resume(step: int):
+        """resume.pt of the first `step` steps, through a temporary file: a kill mid-write leaves the previous one whole."""
+        torch.save(resume_state(step), os.path.join(run_dir, "resume.pt.tmp"))
+        os.replace(os.path.join(run_dir, "resume.pt.tmp"), os.path.join(run_dir, "resume.pt"))
+
     obs, _ = env.reset(seed=args.seed + first_step - 1)
     env.action_space.seed(args.seed + first_step - 1)
     episode_return, start_time = 0.0, time.time() - wall_time_before
     for global_step in range(first_step, args.total_timesteps + 1):
+        if sigterm:  # the step before has ended whole: resume.pt goes on from here, as from a periodic one
+            save_resume(global_step - 1)
+            print(f"SIGTERM at step {global_step - 1}: `python {sys.argv[0]} --resume {run_dir}` goes on", file=sys.stderr)
+            sys.exit(143)
         with torch.no_grad():
             action = actor.sample(torch.as_tensor(obs, dtype=torch.float32))[0].numpy()
         next_obs, reward, terminated, truncated, _ = env.step(action)
@@ -359,8 +371,7 @@ if __name__ == "__main__":
                 best_return, best_step = float(returns.mean()), global_step
                 best_state = snapshot()
         if global_step % args.checkpoint_freq == 0 and global_step < args.total_timesteps:
-            torch.save(resume_state(global_step), os.path.join(run_dir, "resume.pt.tmp"))
-            os.replace(os.path.join(run_dir, "resume.pt.tmp"), os.path.join(run_dir, "resume.pt"))
+            save_resume(global_step)
     wall = time.time() - start_time
 
     # Final evaluation of the best checkpoint over 50 episodes, and Q's implicit reward against the true one

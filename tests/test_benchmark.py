@@ -428,13 +428,14 @@ def test_ctrl_c_stops_a_grid_and_its_running_cell_in_one_line_each(tmp_path):
 
 
 def test_a_cell_stopped_by_sigterm_is_recorded_as_stopped_not_failed_and_the_same_command_finishes_it(tmp_path):
-    """`kill PID` of a cell's run (how a long cell is paused): the run writes resume.pt and exits 143; the grid counts
-    the cell as stopped, not failed (its record, the tables' list of grids), and the same command goes on with it."""
+    """`kill PID` of a cell's run (how a long cell is paused): the run writes resume.pt and exits 143 (an IQ-Learn
+    cell, the cheapest that does: it stops at its next env step; the VLB-IRL scripts' own tests stop theirs); the
+    grid counts the cell as stopped, not failed (its record, the tables' list of grids), and the same command goes on."""
     out = str(tmp_path / "grid")
-    flags = ("--envs", TINY_ENV, "--methods", "vlbirl", "--demos", "optimal", "--seeds", "1", "--steps", "4000")
+    flags = ("--envs", TINY_ENV, "--methods", "iq_learn", "--demos", "optimal", "--seeds", "1", "--steps", "2000")
     flags = (*flags, "--out", out, "--tables", str(tmp_path / "tables"))
-    cell = grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1)
-    proc = start_until("benchmark/grid.py", *flags, until=os.path.join(cell, "*", "resume.pt"))
+    cell = grid.cell_dir(out, TINY_ENV, "optimal", "iq_learn", 1)
+    proc = start_until("benchmark/grid.py", *flags, until=os.path.join(cell, "*", "events.out.*"))  # SIGTERM is handled
     with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as f:
         (run_pid,) = map(int, f.read().split())
     os.kill(run_pid, signal.SIGTERM)
@@ -449,7 +450,7 @@ def test_a_cell_stopped_by_sigterm_is_recorded_as_stopped_not_failed_and_the_sam
         }
     assert "0 runs (1 more stopped by SIGTERM, resumable)" in aggregate.grid_record(out)
     proc = run_script("benchmark/grid.py", *flags)
-    assert f"1 runs to go in {out}" in proc.stdout and "optimal vlbirl 1: done" in proc.stdout, proc.stdout
+    assert f"1 runs to go in {out}" in proc.stdout and "optimal iq_learn 1: done" in proc.stdout, proc.stdout
     with open(os.path.join(cell, "log.txt")) as f:
         assert [line for line in f if line.startswith("$ ")][-1].split()[-2] == "--resume"
 
@@ -497,17 +498,17 @@ def test_a_cell_checkpointed_by_submitit_stops_its_run_and_requeues_as_its_resum
     `checkpoint`, which stops the run by SIGTERM (resume.pt) and returns the job to requeue; that job resumes it."""
     import threading
 
-    args = grid.Args(envs=[TINY_ENV], steps=4000, out=str(tmp_path / "grid"), budget="reduced")
-    cell = (TINY_ENV, "optimal", "vlbirl", 1)
+    args = grid.Args(envs=[TINY_ENV], steps=2000, out=str(tmp_path / "grid"), budget="reduced")
+    cell = (TINY_ENV, "optimal", "iq_learn", 1)  # the cheapest cell that writes resume.pt on SIGTERM
     folder = grid.cell_dir(args.out, *cell)
     os.makedirs(folder)
     log_path = os.path.join(folder, "log.txt")
-    job = grid.Cell(args, cell, 4000, log_path, {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"})
+    job = grid.Cell(args, cell, 2000, log_path, {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"})
     status = []
     thread = threading.Thread(target=lambda: status.append(job()))
     thread.start()
     deadline = time.time() + 120
-    while not glob.glob(os.path.join(folder, "*", "resume.pt")) and time.time() < deadline:
+    while not glob.glob(os.path.join(folder, "*", "events.out.*")) and time.time() < deadline:  # SIGTERM is handled
         time.sleep(0.05)
     requeued = job.checkpoint()
     thread.join(timeout=120)
@@ -516,7 +517,7 @@ def test_a_cell_checkpointed_by_submitit_stops_its_run_and_requeues_as_its_resum
     assert not os.path.exists(os.path.join(run_dir, "summary.json"))
     assert requeued.result() == 0  # the requeued job: made anew, it resumes the stopped run
     with open(os.path.join(run_dir, "summary.json")) as f:
-        assert json.load(f)["total_timesteps"] == 4000
+        assert json.load(f)["total_timesteps"] == 2000
     with open(log_path) as f:
         commands = [line.rstrip() for line in f if line.startswith("$ ")]
     assert len(commands) == 2 and commands[1].endswith(f"--resume {run_dir}")

@@ -237,6 +237,33 @@ def test_a_resume_pt_of_another_version_is_refused_in_one_line_naming_its_commit
         )
 
 
+def test_sigterm_writes_resume_pt_of_the_steps_done_in_one_line_and_resume_finishes_the_run(tmp_path, tiny_demos):
+    """SIGTERM (a scheduler, a session's end, the grid's submitit checkpoint) after the first resume.pt stops the run
+    at its next env step with resume.pt of the steps done, exit status 143 and one line; --resume ends the run."""
+    import re
+    import signal
+
+    from conftest import TINY_ENV, start_until_checkpoint
+
+    runs = str(tmp_path / "runs")
+    flags = ("--env-id", TINY_ENV, "--expert-data", tiny_demos, "--total-timesteps", "3000", "--learning-starts", "100")
+    flags += ("--batch-size", "8", "--hidden-sizes", "16", "16", "--checkpoint-freq", "500", "--eval-freq", "1000")
+    flags += ("--eval-episodes", "1", "--final-eval-episodes", "2", "--runs-dir", runs)
+    proc = start_until_checkpoint("benchmark/iq_learn.py", *flags, runs=runs, cwd=str(tmp_path))
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err, err
+    (run_dir,) = glob.glob(os.path.join(runs, "*"))
+    saved_step = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"]
+    assert 500 <= saved_step < 3000 and not os.path.exists(os.path.join(run_dir, "summary.json"))
+    last = err.strip().splitlines()[-1]
+    assert re.fullmatch(rf"SIGTERM at step {saved_step}: `python \S*iq_learn.py --resume {run_dir}` goes on", last), last
+    assert f"resumed {run_dir} at step {saved_step} of 3000" in run_script("benchmark/iq_learn.py", "--resume", run_dir).stdout
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        assert json.load(f)["resumed_at"] == [saved_step]
+
+
 def test_a_killed_iq_learn_run_resumes_from_its_last_checkpoint_and_the_grid_resumes_its_cell(tmp_path, tiny_demos):
     """SIGKILL after the first resume.pt: --resume takes the run to its end with one TensorBoard history and the steps
     it resumed at; a finished run is not resumed again; the grid's command for the stopped cell is that --resume."""

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from conftest import CONTINUOUS_ARM_ENV, assert_same, error_line, run_script, scalars, start_until_checkpoint
+from conftest import CONTINUOUS_ARM_ENV, assert_same, error_line, run_script, scalars, start_until, start_until_checkpoint
 
 import collect_experts
 import vlbirl_sac_assistive as v
@@ -386,6 +386,14 @@ def test_collect_async_env_trains_exactly_as_the_env_in_process(algo, tmp_path):
     assert len(states[0]["buffer"]["obs"]) == 300
 
 
+def assert_process_group_ends(pgid: int):
+    """The env's process, and multiprocessing's helper, go with the learner's (within 10 s: a zombie is reaped)."""
+    deadline = time.time() + 10
+    while time.time() < deadline and subprocess.run(["pgrep", "-g", str(pgid)], capture_output=True).returncode == 0:
+        time.sleep(0.1)
+    assert subprocess.run(["pgrep", "-a", "-g", str(pgid)], capture_output=True, text=True).stdout == ""
+
+
 def test_ctrl_c_stops_a_collect_with_async_env_in_one_line_and_takes_the_env_process_along(tmp_path):
     runs = str(tmp_path / "runs")
     proc = start_until_checkpoint(
@@ -406,10 +414,56 @@ def test_ctrl_c_stops_a_collect_with_async_env_in_one_line_and_takes_the_env_pro
         rf"stopped; `python \S*collect_experts.py .* --resume {run_dir}` goes on from step {saved_step}",
         err.strip().splitlines()[-1],
     )
-    deadline = time.time() + 10  # the env's process, and multiprocessing's helper, go with the learner's
-    while time.time() < deadline and subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True).returncode == 0:
-        time.sleep(0.1)
-    assert subprocess.run(["pgrep", "-a", "-g", str(proc.pid)], capture_output=True, text=True).stdout == ""
+    assert_process_group_ends(proc.pid)
+
+
+@pytest.mark.parametrize("algo", ["sac", "ppo"])
+def test_sigterm_stops_a_collect_with_resume_pt_of_its_steps_and_resume_goes_on_from_there(algo, tmp_path):
+    """SIGTERM to the process group (the learner's and, with --async-env, the env's), as a scheduler or a session's
+    end sends it: training stops at its next step (PPO: rollout) with resume.pt of the steps done (no periodic one
+    comes before 100000), exit status 143 and one line, the env's process goes with it, and --resume goes on there."""
+    if algo == "sac":
+        flags = (
+            "--env-id",
+            CONTINUOUS_ARM_ENV,
+            "--algo",
+            "sac",
+            "--async-env",
+            "--learning-starts",
+            "100",
+            "--eval-freq",
+            "100",
+        )
+    else:
+        flags = ("--env-id", "LunarLander-v3", "--algo", "ppo", "--num-envs", "2", "--num-steps", "64", "--eval-freq", "128")
+    flags += ("--hidden-sizes", "16", "--checkpoint-freq", "100000", "--eval-episodes", "1", "--num-episodes", "1")
+    runs = str(tmp_path / "runs")
+    flags += ("--keep-evaluated", "--runs-dir", runs)  # its first evaluated/*.pt: training is under way
+    proc = start_until(
+        "collect_experts.py",
+        *flags,
+        *("--total-timesteps", "100000", "--output", str(tmp_path / "x.npz")),
+        until=os.path.join(runs, "*", "evaluated", "*.pt"),
+        cwd=str(tmp_path),
+    )
+    os.killpg(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err, err  # from neither process
+    (run_dir,) = glob.glob(os.path.join(runs, "*"))
+    saved_step = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"]
+    assert saved_step >= 100 and (algo == "sac" or saved_step % 128 == 0)  # after the first evaluation, on a step's end
+    assert re.fullmatch(
+        rf"stopped by SIGTERM; `python \S*collect_experts.py .* --resume {run_dir}` goes on from step {saved_step}",
+        err.strip().splitlines()[-1],
+    )
+    assert_process_group_ends(proc.pid)
+    total = str(saved_step + 256)
+    out = run_script(
+        "collect_experts.py", *flags, "--total-timesteps", total, "--resume", run_dir, "--output", str(tmp_path / "y.npz")
+    )
+    assert f"resumed {run_dir} at step {saved_step}" in out.stdout
+    assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == int(total)
 
 
 def test_collect_says_once_why_v4_and_hides_gymnasiums_warning_in_both_processes(tmp_path):
