@@ -249,7 +249,15 @@ class SubprocessEnv:
         context = multiprocessing.get_context("spawn")
         self.conn, child_conn = context.Pipe()
         self.process = context.Process(target=env_worker, args=(child_conn, env_id, seed), daemon=True)
+        # Ctrl-C and SIGTERM are the learner's: the env's process inherits them ignored, from its first instant (a signal
+        # to the process group while it imports is no traceback), while this process holds any that come meanwhile
+        signals = (signal.SIGINT, signal.SIGTERM)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+        handlers = {signum: signal.signal(signum, signal.SIG_IGN) for signum in signals}
         self.process.start()
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         child_conn.close()
         self.observation_space, self.action_space = self.receive()  # copies; the action space's seeded RNG too
 
@@ -275,11 +283,9 @@ class SubprocessEnv:
 
 
 def env_worker(conn, env_id: str, seed: int):
-    """The loop of SubprocessEnv's process: make the env, then reset, step or close it on request. A Ctrl-C is the
-    learner's to handle, as is a SIGTERM (it ends training at its next step), and a learner that has gone (a closed
-    pipe) ends this process without a word."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    """The loop of SubprocessEnv's process: make the env, then reset, step or close it on request. Ctrl-C and SIGTERM
+    are the learner's to handle (this process starts with them ignored), and a learner that has gone (a closed pipe) ends
+    this process without a word."""
     warnings.filterwarnings("ignore", message=".*is out of date.*")  # as in the learner's process (a spawned one starts anew)
     try:
         env = make_env(env_id, seed)

@@ -417,6 +417,31 @@ def test_ctrl_c_stops_a_collect_with_async_env_in_one_line_and_takes_the_env_pro
     assert_process_group_ends(proc.pid)
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_env_process_starts_is_the_learners_alone(signum, tmp_path):
+    """Ctrl-C or SIGTERM to the process group while --async-env's env process is still starting (importing torch):
+    that process has them blocked from its first instant, so no traceback from either process; Ctrl-C stops at once
+    (nothing to resume yet), SIGTERM at training's first step with resume.pt of step 0."""
+    runs = str(tmp_path / "runs")
+    flags = ("--env-id", CONTINUOUS_ARM_ENV, "--algo", "sac", "--async-env", "--total-timesteps", "100000")
+    flags += ("--hidden-sizes", "16", "--runs-dir", runs, "--output", str(tmp_path / "x.npz"))
+    proc = start_until("collect_experts.py", *flags, until=os.path.join(runs, "*", "events.out.*"), cwd=str(tmp_path))
+    group = lambda: subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    deadline = time.time() + 60
+    while len(group()) < 2 and time.time() < deadline:  # the env's process has started
+        time.sleep(0.01)
+    os.killpg(proc.pid, signum)
+    _, err = proc.communicate(timeout=120)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    (run_dir,) = glob.glob(os.path.join(runs, "*"))
+    if signum == signal.SIGINT:
+        assert proc.returncode == 130 and err.strip().splitlines()[-1].startswith("stopped before the first resume.pt")
+    else:
+        assert proc.returncode == 143 and err.strip().splitlines()[-1].endswith("goes on from step 0"), err
+        assert torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"] == 0
+    assert_process_group_ends(proc.pid)
+
+
 @pytest.mark.parametrize("algo", ["sac", "ppo"])
 def test_sigterm_stops_a_collect_with_resume_pt_of_its_steps_and_resume_goes_on_from_there(algo, tmp_path):
     """SIGTERM to the process group (the learner's and, with --async-env, the env's), as a scheduler or a session's
