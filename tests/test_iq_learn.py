@@ -246,7 +246,7 @@ def test_sigterm_writes_resume_pt_of_the_steps_done_in_one_line_and_resume_finis
     from conftest import TINY_ENV, start_until_checkpoint
 
     runs = str(tmp_path / "runs")
-    flags = ("--env-id", TINY_ENV, "--expert-data", tiny_demos, "--total-timesteps", "3000", "--learning-starts", "100")
+    flags = ("--env-id", TINY_ENV, "--expert-data", tiny_demos, "--total-timesteps", "1500", "--learning-starts", "100")
     flags += ("--batch-size", "8", "--hidden-sizes", "16", "16", "--checkpoint-freq", "500", "--eval-freq", "1000")
     flags += ("--eval-episodes", "1", "--final-eval-episodes", "2", "--runs-dir", runs)
     proc = start_until_checkpoint("benchmark/iq_learn.py", *flags, runs=runs, cwd=str(tmp_path))
@@ -256,10 +256,10 @@ def test_sigterm_writes_resume_pt_of_the_steps_done_in_one_line_and_resume_finis
     assert "Traceback" not in err, err
     (run_dir,) = glob.glob(os.path.join(runs, "*"))
     saved_step = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"]
-    assert 500 <= saved_step < 3000 and not os.path.exists(os.path.join(run_dir, "summary.json"))
+    assert 500 <= saved_step < 1500 and not os.path.exists(os.path.join(run_dir, "summary.json"))
     last = err.strip().splitlines()[-1]
     assert re.fullmatch(rf"SIGTERM at step {saved_step}: `python \S*iq_learn.py --resume {run_dir}` goes on", last), last
-    assert f"resumed {run_dir} at step {saved_step} of 3000" in run_script("benchmark/iq_learn.py", "--resume", run_dir).stdout
+    assert f"resumed {run_dir} at step {saved_step} of 1500" in run_script("benchmark/iq_learn.py", "--resume", run_dir).stdout
     with open(os.path.join(run_dir, "summary.json")) as f:
         assert json.load(f)["resumed_at"] == [saved_step]
 
