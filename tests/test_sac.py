@@ -420,7 +420,7 @@ def test_ctrl_c_stops_a_collect_with_async_env_in_one_line_and_takes_the_env_pro
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_the_env_process_starts_is_the_learners_alone(signum, tmp_path):
     """Ctrl-C or SIGTERM to the process group while --async-env's env process is still starting (importing torch):
-    that process has them blocked from its first instant, so no traceback from either process; Ctrl-C stops at once
+    that process inherits them ignored from its first instant, so no traceback from either process; Ctrl-C stops at once
     (nothing to resume yet), SIGTERM at training's first step with resume.pt of step 0."""
     runs = str(tmp_path / "runs")
     flags = ("--env-id", CONTINUOUS_ARM_ENV, "--algo", "sac", "--async-env", "--total-timesteps", "100000")
