@@ -239,11 +239,12 @@ def test_a_resume_pt_of_another_version_is_refused_in_one_line_naming_its_commit
 
 def test_sigterm_writes_resume_pt_of_the_steps_done_in_one_line_and_resume_finishes_the_run(tmp_path, tiny_demos):
     """SIGTERM (a scheduler, a session's end, the grid's submitit checkpoint) after the first resume.pt stops the run
-    at its next env step with resume.pt of the steps done, exit status 143 and one line; --resume ends the run."""
+    at its next env step with resume.pt of the steps done, exit status 143 and one line; --resume ends the run with
+    one TensorBoard history."""
     import re
     import signal
 
-    from conftest import TINY_ENV, start_until_checkpoint
+    from conftest import TINY_ENV, scalars, start_until_checkpoint
 
     runs = str(tmp_path / "runs")
     flags = ("--env-id", TINY_ENV, "--expert-data", tiny_demos, "--total-timesteps", "1500", "--learning-starts", "100")
@@ -262,6 +263,8 @@ def test_sigterm_writes_resume_pt_of_the_steps_done_in_one_line_and_resume_finis
     assert f"resumed {run_dir} at step {saved_step} of 1500" in run_script("benchmark/iq_learn.py", "--resume", run_dir).stdout
     with open(os.path.join(run_dir, "summary.json")) as f:
         assert json.load(f)["resumed_at"] == [saved_step]
+    steps = [step for step, _ in scalars(run_dir, steps=True)["eval/return_mean"]]
+    assert steps == sorted(set(steps)) and steps[-1] == 1500  # one TensorBoard history
 
 
 def test_a_killed_iq_learn_run_resumes_from_its_last_checkpoint_and_the_grid_resumes_its_cell(tmp_path, tiny_demos):
