@@ -351,7 +351,7 @@ if __name__ == "__main__":
                             with open(os.path.join(cell_dir(args.out, *cell), "log.txt"), "a") as log:
                                 agreement = [sys.executable, "benchmark/reward_agreement.py", os.path.dirname(summary)]
                                 subprocess.run(agreement, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
-                    elif returncode in (143, -signal.SIGTERM):  # VLB-IRL, IQ-Learn exit on it; imitation dies by it
+                    elif returncode in (143, -signal.SIGTERM):  # VLB-IRL, IQ-Learn exit on it; baselines.py dies by it
                         status = "stopped by SIGTERM (this grid's command goes on with it)"
                         paused.append(cell)
                     else:
