@@ -99,6 +99,10 @@ class Args:
     """torch CPU threads"""
     learner: Literal["ppo", "td3", "sac"] = "ppo"
     """gail, airl: the generator, PPO (the flags below), or the paper's TD3 (GAIL) or SAC (AIRL) at vlbirl_td3.py's settings"""
+    hidden_sizes: Annotated[
+        tuple[int, ...] | None, shown("vlbirl_td3.py's [400,300], or [64,64] for bc on discrete actions", "INT [INT ...]")
+    ] = None
+    """hidden sizes of bc's policy and of the td3 or sac generator's actor and critics (the ppo generator keeps SB3's)"""
 
     # PPO generator (gail, airl, airl_transfer)
     num_envs: int = 8
@@ -125,10 +129,6 @@ class Args:
     # behaviour cloning
     bc_steps: int = 30_000
     """bc: Adam steps on the demonstrations (Hopper: the held-out episodes' loss stops falling by 30k)"""
-    bc_hidden_sizes: Annotated[
-        tuple[int, ...] | None, shown("the learner's, [400,300], or [64,64] discrete", "INT [INT ...]")
-    ] = None
-    """bc: hidden sizes of the policy (TD3's actor for continuous actions, PPO's for discrete ones)"""
     bc_batch_size: int = 256
     """bc: minibatch size"""
     bc_lr: float = 1e-3
@@ -364,7 +364,8 @@ def make_learner(args: Args, venv, off_policy: bool, frozen: "RewardNet | None")
     common = dict(
         learning_rate=td3.learning_rate, buffer_size=td3.buffer_size, learning_starts=td3.learning_starts,
         batch_size=td3.batch_size, tau=td3.tau, gamma=td3.gamma, train_freq=(td3.rollout_steps, "step"),
-        gradient_steps=td3.gradient_steps, policy_kwargs={"net_arch": list(td3.hidden_sizes)}, seed=args.seed, device="cpu",
+        gradient_steps=td3.gradient_steps, policy_kwargs={"net_arch": list(args.hidden_sizes or td3.hidden_sizes)},
+        seed=args.seed, device="cpu",
     )  # fmt: skip
     if args.learner == "sac":
         return SAC("MlpPolicy", venv, **common)
@@ -411,6 +412,8 @@ if __name__ == "__main__":
         fail("AIRL's discriminator needs the generator's log-probabilities; TD3's policy is deterministic: --learner sac")
     if off_policy and not isinstance(probe.action_space, gym.spaces.Box):
         fail(f"--learner {args.learner} needs continuous actions; {args.env_id} has {probe.action_space}: --learner ppo")
+    if args.hidden_sizes is not None and (args.method != "bc" and not off_policy or min(args.hidden_sizes, default=0) < 1):
+        fail("--hidden-sizes takes sizes of at least 1, for bc's policy or a td3 or sac generator (ppo keeps SB3's [64,64])")
     if args.method == "bc":  # behaviour cloning needs neither imitation nor an env to train in
         data = load_demos(args.expert_data, probe, args.num_expert_episodes)
     else:
@@ -439,7 +442,8 @@ if __name__ == "__main__":
             fail(f"--bc-val-episodes {args.bc_val_episodes}: {args.expert_data} holds {len(data['episode_lengths'])} episodes")
         split = int(data["episode_lengths"][: len(data["episode_lengths"]) - args.bc_val_episodes].sum())
         bc_obs, bc_actions = (torch.as_tensor(data[k], dtype=torch.float32) for k in ("obs", "actions"))
-        hidden = args.bc_hidden_sizes or ((64, 64) if isinstance(probe.action_space, gym.spaces.Discrete) else (400, 300))
+        discrete = isinstance(probe.action_space, gym.spaces.Discrete)
+        hidden = args.hidden_sizes or ((64, 64) if discrete else TD3Args.hidden_sizes)
         policy = BCPolicy(data["obs"][:split], probe.action_space, hidden, args.bc_normalize)
         bc_optimizer = torch.optim.Adam(policy.parameters(), lr=args.bc_lr)
         reward_net = None

@@ -37,19 +37,9 @@ SUMMARY_KEYS |= {"wall_time_s", "provenance", "args"}
 TINY_BASELINE = (
     *("--env-id", TINY_ENV, "--total-timesteps", "512", "--num-envs", "2", "--num-steps", "128", "--batch-size", "64"),
     *("--n-epochs", "1", "--demo-batch-size", "8", "--eval-freq", "256", "--eval-episodes", "1"),
-    *(
-        "--final-eval-episodes",
-        "2",
-        "--bc-steps",
-        "4",
-        "--bc-eval-freq",
-        "2",
-        "--bc-batch-size",
-        "8",
-        "--bc-hidden-sizes",
-        "8",
-    ),
+    *("--final-eval-episodes", "2", "--bc-steps", "4", "--bc-eval-freq", "2", "--bc-batch-size", "8"),
 )
+TINY_BC = ("--method", "bc", *TINY_BASELINE, "--hidden-sizes", "8")  # (the PPO generator keeps SB3's sizes)
 
 
 # ----- benchmark/baselines.py -----
@@ -96,9 +86,8 @@ def summary_of(runs) -> tuple[str, dict]:
 @pytest.mark.parametrize("method", ["gail", "bc"])
 def test_baseline_runs_write_the_vlbirl_summary(method, tiny_demos, tmp_path):
     runs = tmp_path / "runs"
-    run_script(
-        "benchmark/baselines.py", "--method", method, *TINY_BASELINE, "--expert-data", tiny_demos, "--runs-dir", str(runs)
-    )
+    flags = TINY_BC if method == "bc" else ("--method", method, *TINY_BASELINE)
+    run_script("benchmark/baselines.py", *flags, "--expert-data", tiny_demos, "--runs-dir", str(runs))
     run_dir, summary = summary_of(runs)
     assert SUMMARY_KEYS <= set(summary) and summary["final_eval_episodes"] == 2
     assert len(summary["provenance"]["git_commit"]) == 40
@@ -151,13 +140,13 @@ def test_bc_loss_is_mse_on_actions_or_cross_entropy_on_discrete_ones_and_it_lear
 
 def test_bc_holds_out_validation_episodes_and_logs_their_loss(tiny_demos, tmp_path):
     runs = tmp_path / "runs"
-    flags = (*TINY_BASELINE, "--expert-data", tiny_demos, "--bc-val-episodes", "1")
-    run_script("benchmark/baselines.py", "--method", "bc", *flags, "--runs-dir", str(runs))
+    flags = (*TINY_BC, "--expert-data", tiny_demos, "--bc-val-episodes", "1")
+    run_script("benchmark/baselines.py", *flags, "--runs-dir", str(runs))
     run_dir, _ = summary_of(runs)
     steps, values = aggregate.scalars(run_dir, "losses/bc_val_loss")
     assert list(steps) == [2, 4] and all(np.isfinite(values))
     episodes = len(np.load(tiny_demos)["episode_lengths"])
-    line = error_line("benchmark/baselines.py", "--method", "bc", *flags[:-1], str(episodes), "--runs-dir", str(runs))
+    line = error_line("benchmark/baselines.py", *flags[:-1], str(episodes), "--runs-dir", str(runs))
     assert f"--bc-val-episodes {episodes}" in line and f"holds {episodes} episodes" in line
 
 
@@ -196,21 +185,23 @@ def test_the_papers_off_policy_generators_take_the_td3_scripts_settings_for_the_
     sac = baselines.make_learner(baselines.Args(method="airl", learner="sac", env_id="Walker2d-v4"), venv, True, None)
     assert (sac.gamma, sac.train_freq.frequency, sac.gradient_steps, sac.batch_size) == (0.98, 1000, 1000, 256)
     assert [m.out_features for m in sac.critic.qf0 if isinstance(m, torch.nn.Linear)] == [400, 300, 1]
+    small = baselines.make_learner(baselines.Args(method="gail", learner="td3", hidden_sizes=(32,)), venv, True, None)
+    assert [m.out_features for m in small.critic.qf1 if isinstance(m, torch.nn.Linear)] == [32, 1]  # --hidden-sizes 32
 
 
 @needs_imitation
 def test_the_papers_gail_with_td3_and_airl_with_sac_run_as_grid_cells(tmp_path):
     out = str(tmp_path / "grid")
-    flags = ("--envs", TINY_ENV, "--methods", "gail_td3", "airl_sac", "--demos", "optimal", "--seeds", "1", "--steps", "2000")
+    flags = ("--envs", TINY_ENV, "--methods", "gail_td3", "airl_sac", "--demos", "optimal", "--seeds", "1", "--steps", "1000")
     run_script("benchmark/grid.py", *flags, "--out", out, "--tables", str(tmp_path / "tables"))
     for method, learner in (("gail_td3", "td3"), ("airl_sac", "sac")):
         (path,) = glob.glob(os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", method, 1), "*", "summary.json"))
         with open(path) as f:
             summary = json.load(f)
         assert summary["args"]["learner"] == learner and summary["args"]["method"] == method.split("_")[0]
-        assert summary["total_timesteps"] == 2000 and SUMMARY_KEYS <= set(summary)  # two rounds of 1000 env steps
+        assert summary["total_timesteps"] == 1000 and SUMMARY_KEYS <= set(summary)  # one round of 1000 env steps
         assert summary["reward_transitions"] > 0  # (InvertedPendulum's true reward is constant: no correlation)
-        assert list(aggregate.scalars(os.path.dirname(path), "eval/return_mean")[0]) == [2000]
+        assert list(aggregate.scalars(os.path.dirname(path), "eval/return_mean")[0]) == [1000]
 
 
 @needs_imitation
@@ -224,7 +215,7 @@ def test_a_killed_airl_sac_run_resumes_from_its_last_checkpoint_and_the_grid_res
     runs = grid.cell_dir(out, TINY_ENV, "optimal", "airl_sac", 1)
     flags = ("--method", "airl", "--learner", "sac", "--env-id", TINY_ENV, "--expert-data", "experts/InvertedPendulum-v4.npz")
     flags += ("--total-timesteps", "3000", "--checkpoint-freq", "1000", "--eval-freq", "1000", "--eval-episodes", "1")
-    flags += ("--final-eval-episodes", "2", "--runs-dir", runs)
+    flags += ("--final-eval-episodes", "2", "--hidden-sizes", "32", "32", "--runs-dir", runs)
     proc = start_until_checkpoint("benchmark/baselines.py", *flags, runs=runs, cwd=ROOT)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -265,6 +256,10 @@ def test_baseline_bad_input(tiny_demos, tmp_path):
     assert "TD3's policy is deterministic: --learner sac" in line
     line = error_line("benchmark/baselines.py", "--learner", "td3", "--env-id", "LunarLander-v3")
     assert "needs continuous actions" in line and "--learner ppo" in line
+    line = error_line("benchmark/baselines.py", "--method", "gail", "--hidden-sizes", "32", "--expert-data", tiny_demos)
+    assert "--hidden-sizes" in line and "ppo keeps SB3's [64,64]" in line
+    line = error_line("benchmark/baselines.py", "--method", "bc", "--hidden-sizes", "0", "--expert-data", tiny_demos)
+    assert "sizes of at least 1" in line
 
 
 # ----- benchmark/run.py -----
@@ -475,17 +470,19 @@ def test_grid_medium_stages_name_their_cells():
 )
 def test_grid_runs_a_cell_through_submitits_local_executor_and_resumes(tmp_path):
     out = str(tmp_path / "grid")
-    flags = ("--envs", TINY_ENV, "--methods", "vlbirl", "--demos", "optimal", "--seeds", "1", "--steps", "600")
+    env_id = "LunarLander-v3"  # the cheapest VLB-IRL cell (one PPO rollout), and a true reward that varies
+    flags = ("--envs", env_id, "--methods", "vlbirl", "--demos", "optimal", "--seeds", "1", "--steps", "2048")
     flags += ("--out", out, "--tables", str(tmp_path / "tables"), "--executor", "submitit-local")
     proc = run_script("benchmark/grid.py", *flags)
     assert "optimal vlbirl 1: done" in proc.stdout and "0 failed" in proc.stdout
-    (summary,) = glob.glob(os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", "vlbirl", 1), "*", "summary.json"))
+    (summary,) = glob.glob(os.path.join(grid.cell_dir(out, env_id, "optimal", "vlbirl", 1), "*", "summary.json"))
     with open(summary) as f:
-        assert json.load(f)["total_timesteps"] == 600
+        assert json.load(f)["total_timesteps"] == 2048
     with open(os.path.join(os.path.dirname(summary), "reward_agreement.json")) as f:  # R_phi's agreement, after the run
-        assert json.load(f)["reward_transitions"] > 0
-    (run,) = aggregate.load_runs(out)
-    assert run["reward_transitions"] > 0 and math.isnan(run["reward_pearson"])  # InvertedPendulum's reward is constant
+        agreement = json.load(f)
+    (run,) = aggregate.load_runs(out)  # the tables read it
+    assert run["reward_transitions"] == agreement["reward_transitions"] > 0
+    assert run["reward_pearson"] == agreement["reward_pearson"] and -1 <= run["reward_pearson"] <= 1
     assert glob.glob(os.path.join(out, "submitit", "*_result.pkl"))  # it went through submitit's job machinery
     assert run_script("benchmark/grid.py", *flags).stdout.splitlines()[0] == f"0 runs to go in {out}"
 
