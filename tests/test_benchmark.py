@@ -427,7 +427,7 @@ def test_a_cell_stopped_by_sigterm_is_recorded_as_stopped_not_failed_and_the_sam
     cell, the cheapest that does: it stops at its next env step; the VLB-IRL scripts' own tests stop theirs); the
     grid counts the cell as stopped, not failed (its record, the tables' list of grids), and the same command goes on."""
     out = str(tmp_path / "grid")
-    flags = ("--envs", TINY_ENV, "--methods", "iq_learn", "--demos", "optimal", "--seeds", "1", "--steps", "2000")
+    flags = ("--envs", TINY_ENV, "--methods", "iq_learn", "--demos", "optimal", "--seeds", "1", "--steps", "1400")
     flags = (*flags, "--out", out, "--tables", str(tmp_path / "tables"))
     cell = grid.cell_dir(out, TINY_ENV, "optimal", "iq_learn", 1)
     proc = start_until("benchmark/grid.py", *flags, until=os.path.join(cell, "*", "events.out.*"))  # SIGTERM is handled
@@ -495,12 +495,12 @@ def test_a_cell_checkpointed_by_submitit_stops_its_run_and_requeues_as_its_resum
     `checkpoint`, which stops the run by SIGTERM (resume.pt) and returns the job to requeue; that job resumes it."""
     import threading
 
-    args = grid.Args(envs=[TINY_ENV], steps=2000, out=str(tmp_path / "grid"), budget="reduced")
+    args = grid.Args(envs=[TINY_ENV], steps=1400, out=str(tmp_path / "grid"), budget="reduced")
     cell = (TINY_ENV, "optimal", "iq_learn", 1)  # the cheapest cell that writes resume.pt on SIGTERM
     folder = grid.cell_dir(args.out, *cell)
     os.makedirs(folder)
     log_path = os.path.join(folder, "log.txt")
-    job = grid.Cell(args, cell, 2000, log_path, {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"})
+    job = grid.Cell(args, cell, 1400, log_path, {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"})
     status = []
     thread = threading.Thread(target=lambda: status.append(job()))
     thread.start()
@@ -514,7 +514,7 @@ def test_a_cell_checkpointed_by_submitit_stops_its_run_and_requeues_as_its_resum
     assert not os.path.exists(os.path.join(run_dir, "summary.json"))
     assert requeued.result() == 0  # the requeued job: made anew, it resumes the stopped run
     with open(os.path.join(run_dir, "summary.json")) as f:
-        assert json.load(f)["total_timesteps"] == 2000
+        assert json.load(f)["total_timesteps"] == 1400
     with open(log_path) as f:
         commands = [line.rstrip() for line in f if line.startswith("$ ")]
     assert len(commands) == 2 and commands[1].endswith(f"--resume {run_dir}")
