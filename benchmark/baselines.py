@@ -412,7 +412,7 @@ if __name__ == "__main__":
         fail("AIRL's discriminator needs the generator's log-probabilities; TD3's policy is deterministic: --learner sac")
     if off_policy and not isinstance(probe.action_space, gym.spaces.Box):
         fail(f"--learner {args.learner} needs continuous actions; {args.env_id} has {probe.action_space}: --learner ppo")
-    if args.hidden_sizes is not None and (args.method != "bc" and not off_policy or min(args.hidden_sizes, default=0) < 1):
+    if args.hidden_sizes is not None and ((args.method != "bc" and not off_policy) or min(args.hidden_sizes, default=0) < 1):
         fail("--hidden-sizes takes sizes of at least 1, for bc's policy or a td3 or sac generator (ppo keeps SB3's [64,64])")
     if args.method == "bc":  # behaviour cloning needs neither imitation nor an env to train in
         data = load_demos(args.expert_data, probe, args.num_expert_episodes)
