@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import forkrun
 import pytest
 import torch
 
@@ -51,12 +52,16 @@ def run_script(
     script: str, *args: str, cwd: str | None = None, check: bool = True, env: dict | None = None
 ) -> subprocess.CompletedProcess:
     """Run one of the project's scripts as a user would, on one torch thread, and return what it printed; `env`
-    adds environment variables."""
-    args = without_warmup(script, args)
-    env = {**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning", **(env or {})}
-    proc = subprocess.run(
-        [sys.executable, os.path.join(ROOT, script), *args], cwd=cwd or ROOT, env=env, capture_output=True, text=True
-    )
+    adds environment variables. Forked from an interpreter that has imported torch (tests/forkrun.py), unless `env`
+    asks for what only a fresh interpreter gives."""
+    args, env = without_warmup(script, args), {"PYTHONWARNINGS": "ignore::DeprecationWarning", **(env or {})}
+    if forkrun.forkable(env):
+        run = forkrun.start(os.path.join(ROOT, script), args, cwd or ROOT, env, capture=(True, True))
+        out, err = run.communicate()
+        proc = subprocess.CompletedProcess(run.args, run.returncode, out, err)
+    else:
+        cmd = [sys.executable, os.path.join(ROOT, script), *args]
+        proc = subprocess.run(cmd, cwd=cwd or ROOT, env={**os.environ, **env}, capture_output=True, text=True)
     if check and proc.returncode != 0:
         raise AssertionError(f"{script} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
     return proc
@@ -73,27 +78,20 @@ def error_line(script: str, *args: str) -> str:
     return lines[0]
 
 
-def start_until(script: str, *args: str, until: str, cwd: str = ROOT, sigint=signal.SIG_DFL) -> subprocess.Popen:
+def start_until(script: str, *args: str, until: str, cwd: str = ROOT, sigint=signal.SIG_DFL) -> forkrun.Run:
     """The script started in a session of its own, as from a terminal (SIGINT at its default, even where the tests
     run in a background job that ignores it; `sigint=signal.SIG_IGN`: as a shell's background job), returned once a
-    file matches the glob pattern `until` (or it has ended, or after 120 s)."""
-    proc = subprocess.Popen(
-        [sys.executable, os.path.join(ROOT, script), *without_warmup(script, args)],
-        cwd=cwd,
-        env={**os.environ, "PYTHONWARNINGS": "ignore::DeprecationWarning"},
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, sigint),
-    )
+    file matches the glob pattern `until` (or it has ended, or after 120 s); communicate() gives its stderr."""
+    env = {"PYTHONWARNINGS": "ignore::DeprecationWarning"}
+    args = without_warmup(script, args)
+    proc = forkrun.start(os.path.join(ROOT, script), args, cwd, env, capture=(False, True), setsid=True, sigint=sigint)
     deadline = time.time() + 120
     while not glob.glob(until) and proc.poll() is None and time.time() < deadline:
         time.sleep(0.02)
     return proc
 
 
-def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str, sigint=signal.SIG_DFL) -> subprocess.Popen:
+def start_until_checkpoint(script: str, *args: str, runs: str, cwd: str, sigint=signal.SIG_DFL) -> forkrun.Run:
     """`start_until` a run folder under `runs` holds a resume.pt."""
     return start_until(script, *args, until=os.path.join(runs, "*", "resume.pt"), cwd=cwd, sigint=sigint)
 

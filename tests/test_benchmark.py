@@ -190,18 +190,22 @@ def test_the_papers_off_policy_generators_take_the_td3_scripts_settings_for_the_
 
 
 @needs_imitation
-def test_the_papers_gail_with_td3_and_airl_with_sac_run_as_grid_cells(tmp_path):
+def test_the_papers_gail_with_td3_and_airl_with_sac_are_grid_cells_and_gail_td3_runs_its_command(tmp_path):
+    """The grid's gail_td3 and airl_sac cells are baselines.py with the paper's learners; gail_td3's command runs to
+    the common summary (at --hidden-sizes 32 32: the test of AIRL-SAC below runs that learner to its end)."""
     out = str(tmp_path / "grid")
-    flags = ("--envs", TINY_ENV, "--methods", "gail_td3", "airl_sac", "--demos", "optimal", "--seeds", "1", "--steps", "1000")
-    run_script("benchmark/grid.py", *flags, "--out", out, "--tables", str(tmp_path / "tables"))
     for method, learner in (("gail_td3", "td3"), ("airl_sac", "sac")):
-        (path,) = glob.glob(os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", method, 1), "*", "summary.json"))
-        with open(path) as f:
-            summary = json.load(f)
-        assert summary["args"]["learner"] == learner and summary["args"]["method"] == method.split("_")[0]
-        assert summary["total_timesteps"] == 1000 and SUMMARY_KEYS <= set(summary)  # one round of 1000 env steps
-        assert summary["reward_transitions"] > 0  # (InvertedPendulum's true reward is constant: no correlation)
-        assert list(aggregate.scalars(os.path.dirname(path), "eval/return_mean")[0]) == [1000]
+        cmd = grid.command(grid.Args(out=out), TINY_ENV, "optimal", method, 1, 1000)
+        assert cmd[1:4] == ["benchmark/baselines.py", "--method", method.split("_")[0]] and cmd[4:6] == ["--learner", learner]
+    cmd = grid.command(grid.Args(out=out), TINY_ENV, "optimal", "gail_td3", 1, 1000)
+    run_script(*cmd[1:], "--hidden-sizes", "32", "32")
+    (path,) = glob.glob(os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", "gail_td3", 1), "*", "summary.json"))
+    with open(path) as f:
+        summary = json.load(f)
+    assert summary["args"]["learner"] == "td3" and summary["args"]["method"] == "gail"
+    assert summary["total_timesteps"] == 1000 and SUMMARY_KEYS <= set(summary)  # one round of 1000 env steps
+    assert summary["reward_transitions"] > 0  # (InvertedPendulum's true reward is constant: no correlation)
+    assert list(aggregate.scalars(os.path.dirname(path), "eval/return_mean")[0]) == [1000]
 
 
 @needs_imitation
