@@ -28,6 +28,7 @@ import os
 
 os.environ.setdefault("TQDM_DISABLE", "1")  # imitation's per-round progress bars; our own lines say the same
 import random
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -92,7 +93,7 @@ class Args:
     resume: Annotated[str | None, shown("off", "RUN_DIR")] = None
     """gail, airl: continue a stopped run from its folder's resume.pt, with the run's own settings"""
     checkpoint_freq: int = 20_000
-    """gail, airl: write resume.pt (all that --resume needs) every this many env steps"""
+    """gail, airl: write resume.pt (all that --resume needs) every this many env steps, and on SIGTERM"""
     reward_checkpoint: Annotated[str | None, shown("off", "PATH")] = None
     """airl_transfer: the reward.pt of an airl run"""
     torch_threads: int = 1
@@ -524,7 +525,22 @@ if __name__ == "__main__":
         next_eval, next_checkpoint = (
             (resume["next_eval"], resume["next_checkpoint"]) if resume else (args.eval_freq, args.checkpoint_freq)
         )
+
+        def save_resume(global_step: int):
+            """resume.pt: all that --resume needs to go on from the end of the round at global_step."""
+            state = {**adversarial_state(learner, trainer), "global_step": global_step, "next_eval": next_eval}
+            state.update(next_checkpoint=next_checkpoint, best_return=best_return, best_state=best_state, best_step=best_step)
+            state.update(wall_time_s=time.time() - start_time, resumed_at=resumed_at, args=asdict(args))
+            torch.save({**state, "provenance": run_provenance}, os.path.join(run_dir, "resume.pt.tmp"))
+            os.replace(os.path.join(run_dir, "resume.pt.tmp"), os.path.join(run_dir, "resume.pt"))
+
+        sigterm = []  # SIGTERM (`timeout`, Slurm, the grid's submitit checkpoint) from here on: resume.pt at the next round
+        signal.signal(signal.SIGTERM, lambda signum, frame: sigterm.append(signum))
         for r in range(first_round, rounds):  # imitation's `train`, a round at a time
+            if sigterm:  # the round before has ended whole: resume.pt goes on from here, as from a periodic one
+                save_resume(r * round_steps)
+                print(f"SIGTERM at step {r * round_steps}: `python {sys.argv[0]} --resume {run_dir}` goes on", file=sys.stderr)
+                sys.exit(143)
             trainer.train_gen(round_steps)
             for _ in range(args.n_disc_updates_per_round):
                 with training(trainer.reward_train):
@@ -536,13 +552,8 @@ if __name__ == "__main__":
                 evaluate_now(global_step)
             if global_step >= next_checkpoint and r + 1 < rounds:
                 next_checkpoint += args.checkpoint_freq
-                state = {**adversarial_state(learner, trainer), "global_step": global_step, "next_eval": next_eval}
-                state.update(
-                    next_checkpoint=next_checkpoint, best_return=best_return, best_state=best_state, best_step=best_step
-                )
-                state.update(wall_time_s=time.time() - start_time, resumed_at=resumed_at, args=asdict(args))
-                torch.save({**state, "provenance": run_provenance}, os.path.join(run_dir, "resume.pt.tmp"))
-                os.replace(os.path.join(run_dir, "resume.pt.tmp"), os.path.join(run_dir, "resume.pt"))
+                save_resume(global_step)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # from here, --resume of the last resume.pt redoes the end
     else:  # airl_transfer: PPO alone on the frozen reward, evaluated as the others
         global_step = 0
         while global_step < args.total_timesteps:

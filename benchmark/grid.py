@@ -191,7 +191,7 @@ class Cell:
     """One cell as a submitit job: its command's process, its output appended to its log.txt; returns the exit status.
     Before Slurm's time limit, or on preemption, submitit calls `checkpoint`: the run gets SIGTERM (a VLB-IRL or
     IQ-Learn run writes resume.pt and exits), and the job is requeued as a new Cell, whose command is made when it
-    starts, so that a stopped run goes on from its resume.pt (GAIL's and AIRL's periodic one; BC starts again)."""
+    starts, so that a stopped run goes on from its resume.pt (BC starts again)."""
 
     def __init__(self, args: Args, cell: tuple, steps: int, log_path: str, env: dict):
         self.args, self.cell, self.steps, self.log_path, self.env, self.proc = args, cell, steps, log_path, env, None
@@ -351,7 +351,7 @@ if __name__ == "__main__":
                             with open(os.path.join(cell_dir(args.out, *cell), "log.txt"), "a") as log:
                                 agreement = [sys.executable, "benchmark/reward_agreement.py", os.path.dirname(summary)]
                                 subprocess.run(agreement, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
-                    elif returncode in (143, -signal.SIGTERM):  # VLB-IRL, IQ-Learn exit on it; baselines.py dies by it
+                    elif returncode in (143, -signal.SIGTERM):  # all but BC write resume.pt and exit on it
                         status = "stopped by SIGTERM (this grid's command goes on with it)"
                         paused.append(cell)
                     else:

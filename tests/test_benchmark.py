@@ -209,6 +209,35 @@ def test_the_papers_gail_with_td3_and_airl_with_sac_are_grid_cells_and_gail_td3_
 
 
 @needs_imitation
+def test_sigterm_stops_a_gail_run_at_the_next_round_with_resume_pt_in_one_line_and_resume_finishes_it(tiny_demos, tmp_path):
+    """What `timeout`, Slurm and the grid's submitit checkpoint send: the run writes resume.pt at the end of the round
+    it is in (exit status 143, one line that says how to go on), and --resume takes it to the end, one history."""
+    from conftest import scalars, start_until_checkpoint
+
+    runs = str(tmp_path / "runs")
+    flags = ("--method", "gail", "--env-id", TINY_ENV, "--expert-data", tiny_demos, "--runs-dir", runs, "--num-envs", "2")
+    flags += ("--num-steps", "128", "--batch-size", "64", "--n-epochs", "1", "--demo-batch-size", "8", "--eval-episodes", "1")
+    flags += ("--total-timesteps", "5120", "--checkpoint-freq", "512", "--eval-freq", "1024", "--final-eval-episodes", "2")
+    proc = start_until_checkpoint("benchmark/baselines.py", *flags, runs=runs, cwd=str(tmp_path))
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    (run_dir,) = glob.glob(os.path.join(runs, "*"))
+    saved_step = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"]
+    assert 512 <= saved_step < 5120 and saved_step % 256 == 0 and not os.path.exists(os.path.join(run_dir, "summary.json"))
+    last = err.strip().splitlines()[-1]
+    assert (
+        last
+        == f"SIGTERM at step {saved_step}: `python {os.path.join(ROOT, 'benchmark/baselines.py')} --resume {run_dir}` goes on"
+    )
+    assert f"resumed {run_dir} at step {saved_step}" in run_script("benchmark/baselines.py", "--resume", run_dir).stdout
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        assert json.load(f)["resumed_at"] == [saved_step]
+    steps = [step for step, _ in scalars(run_dir, steps=True)["eval/return_mean"]]
+    assert steps == sorted(set(steps)) and steps[-1] == 5120
+
+
+@needs_imitation
 def test_a_killed_airl_sac_run_resumes_from_its_last_checkpoint_and_the_grid_resumes_its_cell(tmp_path):
     """SIGKILL after the first resume.pt (an AIRL-SAC cell takes longer than a session here): --resume takes the run
     to its end with one TensorBoard history and the step it resumed at, past its random phase; the grid's command
