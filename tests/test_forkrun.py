@@ -32,8 +32,9 @@ def test_a_forked_script_sees_what_a_fresh_interpreter_shows_it(tmp_path):
     env = {"PYTHONPATH": extra, "PYTHONWARNINGS": forkrun.IGNORE_DEPRECATION}
     assert forkrun.forkable(env) and not forkrun.forkable({"PYTHONWARNINGS": "default"})
     fresh = subprocess.run(
-        [sys.executable, path, "exit", "x y"], cwd=str(tmp_path), env={**os.environ, **env}, capture_output=True, text=True
-    )
+        [sys.executable, path, "exit", "x y"], cwd=str(tmp_path), env={**os.environ, **env}, capture_output=True, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as from a terminal, as forkrun.start's default
+    )  # fmt: skip
     run = forkrun.start(path, ["exit", "x y"], str(tmp_path), env, capture=(True, True))
     out, err = run.communicate(timeout=60)
     assert (run.returncode, json.loads(out), err) == (fresh.returncode, json.loads(fresh.stdout), fresh.stderr)
