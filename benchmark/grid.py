@@ -189,9 +189,9 @@ def open_log(log_path: str, cmd: list[str]):
 
 class Cell:
     """One cell as a submitit job: its command's process, its output appended to its log.txt; returns the exit status.
-    Before Slurm's time limit, or on preemption, submitit calls `checkpoint`: the run gets SIGTERM (a VLB-IRL or
-    IQ-Learn run writes resume.pt and exits), and the job is requeued as a new Cell, whose command is made when it
-    starts, so that a stopped run goes on from its resume.pt (BC starts again)."""
+    Before Slurm's time limit, or on preemption, submitit calls `checkpoint`: the run gets SIGTERM (a VLB-IRL,
+    IQ-Learn, GAIL or AIRL run writes resume.pt and exits), and the job is requeued as a new Cell, whose command is
+    made when it starts, so that a stopped run goes on from its resume.pt (BC starts again)."""
 
     def __init__(self, args: Args, cell: tuple, steps: int, log_path: str, env: dict):
         self.args, self.cell, self.steps, self.log_path, self.env, self.proc = args, cell, steps, log_path, env, None
