@@ -189,16 +189,18 @@ def test_the_papers_off_policy_generators_take_the_td3_scripts_settings_for_the_
     assert [m.out_features for m in small.critic.qf1 if isinstance(m, torch.nn.Linear)] == [32, 1]  # --hidden-sizes 32
 
 
+BASELINE_CELLS = {"gail_td3": "td3", "airl_sac": "sac"}  # the paper's GAIL and AIRL setups: grid method, learner
+
+
 @needs_imitation
 def test_the_papers_gail_with_td3_and_airl_with_sac_are_grid_cells_and_gail_td3_runs_its_command(tmp_path):
     """The grid's gail_td3 and airl_sac cells are baselines.py with the paper's learners; gail_td3's command runs to
     the common summary (at --hidden-sizes 32 32: the test of AIRL-SAC below runs that learner to its end)."""
     out = str(tmp_path / "grid")
-    for method, learner in (("gail_td3", "td3"), ("airl_sac", "sac")):
-        cmd = grid.command(grid.Args(out=out), TINY_ENV, "optimal", method, 1, 1000)
-        assert cmd[1:4] == ["benchmark/baselines.py", "--method", method.split("_")[0]] and cmd[4:6] == ["--learner", learner]
-    cmd = grid.command(grid.Args(out=out), TINY_ENV, "optimal", "gail_td3", 1, 1000)
-    run_script(*cmd[1:], "--hidden-sizes", "32", "32")
+    cmds = {method: grid.command(grid.Args(out=out), TINY_ENV, "optimal", method, 1, 1000) for method in BASELINE_CELLS}
+    for method, learner in BASELINE_CELLS.items():
+        assert cmds[method][1:6] == ["benchmark/baselines.py", "--method", method.split("_")[0], "--learner", learner]
+    run_script(*cmds["gail_td3"][1:], "--hidden-sizes", "32", "32")
     (path,) = glob.glob(os.path.join(grid.cell_dir(out, TINY_ENV, "optimal", "gail_td3", 1), "*", "summary.json"))
     with open(path) as f:
         summary = json.load(f)
@@ -226,10 +228,8 @@ def test_sigterm_stops_a_gail_run_at_the_next_round_with_resume_pt_in_one_line_a
     saved_step = torch.load(os.path.join(run_dir, "resume.pt"), weights_only=True)["global_step"]
     assert 512 <= saved_step < 5120 and saved_step % 256 == 0 and not os.path.exists(os.path.join(run_dir, "summary.json"))
     last = err.strip().splitlines()[-1]
-    assert (
-        last
-        == f"SIGTERM at step {saved_step}: `python {os.path.join(ROOT, 'benchmark/baselines.py')} --resume {run_dir}` goes on"
-    )
+    script = os.path.join(ROOT, "benchmark/baselines.py")
+    assert last == f"SIGTERM at step {saved_step}: `python {script} --resume {run_dir}` goes on"
     assert f"resumed {run_dir} at step {saved_step}" in run_script("benchmark/baselines.py", "--resume", run_dir).stdout
     with open(os.path.join(run_dir, "summary.json")) as f:
         assert json.load(f)["resumed_at"] == [saved_step]
